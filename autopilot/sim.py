@@ -313,7 +313,10 @@ class _Progress:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of `autopilot sim`."""
-    parser.add_argument("--scenario", default="paper-square", help="built-in name or a file")
+    parser.add_argument("--scenario", default="paper-square",
+                        help="built-in name (paper-square, standard/turn-reversals) or a file")
+    parser.add_argument("--suite", default=None, metavar="NAME|DIR",
+                        help="run every scenario of a suite (standard) or folder in turn")
     parser.add_argument("--controller", choices=("bompc", "pid"), default="bompc")
     parser.add_argument("--duration", type=float, default=None, help="sim seconds")
     parser.add_argument("--seed", type=int, default=None)
@@ -333,7 +336,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     """`autopilot sim`: run, write the run folder, print a summary (or JSON)."""
     from sitl.metrics import metrics_deterministic, metrics_json
-    from sitl.scenario import ScenarioError
+    from sitl.scenario import ScenarioError, suite_scenarios
+
+    if getattr(args, "suite", None):  # each scenario in turn, run folders side by side
+        try:
+            names = suite_scenarios(args.suite)
+        except ScenarioError as exc:
+            print(f"autopilot sim: {exc}", file=sys.stderr)
+            return 2
+        base = Path(args.out) if args.out else Path("runs") / time.strftime(
+            "%Y%m%d-%H%M%S-suite", time.gmtime())
+        worst = 0
+        for name in names:
+            one = argparse.Namespace(**{**vars(args), "suite": None, "scenario": name,
+                                        "out": str(base / Path(name).stem)})
+            worst = max(worst, main(one))
+        return worst
 
     if args.duration is not None and not args.duration > 0:
         print("autopilot sim: --duration must be > 0", file=sys.stderr)

@@ -44,6 +44,9 @@ SERIES_KEYS = (
 )
 """Columns of a run's time series, one row per plant step (controller values held)."""
 
+_SILENT_KINDS = ("target_silent", "target_outage")
+"""Fault kinds the evaluator acts on: the target sensor gives no fix while one lasts."""
+
 
 @dataclass
 class RunResult:
@@ -156,12 +159,15 @@ def _simulate(sc: Scenario, name: str, ctrl: Controller, v_ctrl: Any, v_plant: A
     est = (math.nan, math.nan, math.nan, math.nan)
     gn = sc.gnss
     gnss_period = 1.0 / gn.rate_hz
+    silent = [(f.time_s, f.time_s + f.duration_s) for f in sc.faults if f.kind in _SILENT_KINDS]
 
     for k in range(n_steps + 1):
         t = k * dt
         u, v, r, x, y, psi = (float(s) for s in state)
         # Target fixes due by now go into the filter (radar sees from own ship's position).
         for t_fix in sensor.due(t):
+            if any(a <= t_fix < b for a, b in silent):  # a target_silent fault: no fix
+                continue
             # Own ship at the fix time (straight-line back-extrapolation; exact at t_fix = t).
             ox = x + (t_fix - t) * (u * math.cos(psi) - v * math.sin(psi))
             oy = y + (t_fix - t) * (u * math.sin(psi) + v * math.cos(psi))
@@ -222,9 +228,10 @@ def _simulate(sc: Scenario, name: str, ctrl: Controller, v_ctrl: Any, v_plant: A
     steps = step_ms[:k_ctrl]
     metrics = compute_metrics(cols, sc.zone, step_ms=steps, wall_s=wall, held_steps=held)
     notes = []
-    if sc.faults:
-        notes.append(f"{len(sc.faults)} fault(s) in the scenario were not injected "
-                     "(the evaluator does not act on faults yet)")
+    ignored = [f for f in sc.faults if f.kind not in _SILENT_KINDS]
+    if ignored:
+        notes.append(f"{len(ignored)} fault(s) in the scenario were not injected "
+                     "(the evaluator acts only on target_silent)")
     return RunResult(sc, name, sc.seed, cols, metrics, steps, held, notes)
 
 

@@ -7,9 +7,13 @@ executes it and returns the exit code. Bad input is one line on stderr and exit 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import copy
+import io
 import json
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any, NoReturn
 
 from sitl.metrics import METRIC_KEYS
@@ -29,8 +33,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def configure(p: argparse.ArgumentParser) -> None:
     """Add the ``run`` options to a parser."""
-    p.add_argument("--scenario", required=True, metavar="NAME|PATH",
-                   help="built-in scenario name or a scenario TOML file")
+    which = p.add_mutually_exclusive_group(required=True)
+    which.add_argument("--scenario", metavar="NAME|SUITE/NAME|PATH",
+                       help="built-in scenario (e.g. paper-square, standard/turn-reversals) "
+                            "or a scenario TOML file")
+    which.add_argument("--suite", metavar="NAME|DIR",
+                       help="every scenario of a built-in suite (standard) or of a folder")
     p.add_argument("--controller", default="bompc", choices=CHOICES,
                    help="which controller (both: BOMPC and PID on the same seed)")
     p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
@@ -58,6 +66,8 @@ def _table(metrics_by_name: dict[str, dict[str, Any]]) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Execute ``sitl run``; 0 on success, 2 on bad input."""
+    if getattr(args, "suite", None):
+        return _run_suite(args)
     from sitl.evaluate import run_many
     from sitl.scenario import ScenarioError, load_scenario
 
@@ -90,6 +100,43 @@ def run(args: argparse.Namespace) -> int:
         for n, r in results.items():
             for note in r.notes:
                 print(f"note ({n}): {note}")
+    return 0
+
+
+def _run_suite(args: argparse.Namespace) -> int:
+    """``sitl run --suite``: each scenario in turn, one row per scenario and controller."""
+    from sitl.scenario import ScenarioError, suite_scenarios
+
+    try:
+        names = suite_scenarios(args.suite)
+    except ScenarioError as exc:
+        print(f"sitl run: {exc}", file=sys.stderr)
+        return 2
+    out: dict[str, Any] = {}
+    for name in names:
+        one = copy.copy(args)
+        one.suite, one.scenario, one.json = None, name, True
+        label = Path(name).stem
+        if args.out:
+            one.out = str(Path(args.out) / label)
+        buf = io.StringIO()
+        with contextlib.redirect_stdout(buf):
+            code = run(one)
+        if code != 0:
+            return code
+        payload = json.loads(buf.getvalue())
+        out[label] = payload if args.controller == "both" else {args.controller: payload}
+    if args.json:
+        print(json.dumps(out, indent=2, allow_nan=False))
+        return 0
+    keys = ("range_rms_m", "range_min_m", "in_zone_fraction", "rudder_travel_deg",
+            "prop_travel_rps", "prop_energy_kj", "held_steps")
+    width = max(len(k) for k in out) + 2
+    print("scenario".ljust(width) + "controller".ljust(12) + "".join(k.rjust(18) for k in keys))
+    for label, by_ctrl in out.items():
+        for ctrl, m in by_ctrl.items():
+            cells = "".join(("-" if m.get(k) is None else f"{m[k]:g}").rjust(18) for k in keys)
+            print(label.ljust(width) + ctrl.ljust(12) + cells)
     return 0
 
 

@@ -644,12 +644,47 @@ def builtin_scenarios() -> list[str]:
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
 
 
+def builtin_suites() -> list[str]:
+    """Names of the suites shipped in sitl/suites (each a folder of scenario files)."""
+    folder = resources.files("sitl") / "suites"
+    return sorted(p.name for p in folder.iterdir() if p.is_dir() and not p.name.startswith("_"))
+
+
+def suite_scenarios(suite: str) -> list[str]:
+    """The scenarios of a suite, sorted: ``SUITE/NAME`` for a built-in suite, else the paths
+    of the ``*.toml`` files in the folder ``suite``."""
+    folder = Path(suite)
+    if folder.is_dir():
+        files = sorted(str(p) for p in folder.glob("*.toml"))
+        if not files:
+            raise ScenarioError(f"suite {suite}: no *.toml scenario files in the folder")
+        return files
+    resource = resources.files("sitl") / "suites" / suite
+    if "/" in suite or not resource.is_dir():
+        known = ", ".join(builtin_suites())
+        raise ScenarioError(f"suite {suite!r}: no such built-in suite or folder (known: {known})")
+    return sorted(f"{suite}/{p.name[:-5]}" for p in resource.iterdir() if p.name.endswith(".toml"))
+
+
+def _suite_member(text_name: str) -> Any:
+    """The resource of ``SUITE/NAME`` when it names a scenario of a built-in suite, else None."""
+    suite, sep, name = text_name.partition("/")
+    if not sep or "/" in name or not suite or not name or name.endswith(".toml"):
+        return None
+    resource = resources.files("sitl") / "suites" / suite / f"{name}.toml"
+    return resource if resource.is_file() else None
+
+
 def load_scenario(name_or_path: str | Path) -> Scenario:
-    """Load a built-in scenario by name, or a scenario file by path."""
+    """Load a built-in scenario by name (``NAME`` or ``SUITE/NAME``), or a file by path."""
     text_name = str(name_or_path)
     path = Path(text_name)
-    is_path = path.suffix == ".toml" or path.exists() or "/" in text_name
-    if is_path:
+    member = None if path.exists() else _suite_member(text_name)
+    is_path = member is None and (path.suffix == ".toml" or path.exists() or "/" in text_name)
+    if member is not None:
+        src = f"{text_name}.toml"
+        raw = member.read_bytes()
+    elif is_path:
         src = text_name
         try:
             raw = path.read_bytes()
@@ -667,7 +702,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     except ValueError as exc:  # TOMLDecodeError, not UTF-8, an integer of over 4300 digits
         first = str(exc).splitlines()[0]
         raise ScenarioError(f"scenario {src}: not valid TOML: {first}") from None
-    return parse_scenario(data, src, path.stem if is_path else text_name)
+    return parse_scenario(data, src, path.stem if is_path or member is not None else text_name)
 
 
 def with_overrides(
