@@ -23,7 +23,6 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from mpc.actuators import step_actuators
 from mpc.environment import Environment
 from mpc.guidance import (
     GuidanceParams,
@@ -33,7 +32,8 @@ from mpc.guidance import (
     wrap_pi,
     wrap_pi_array,
 )
-from mpc.integrate import IntegrationStepError, check_step, rk4_step
+from mpc.integrate import IntegrationStepError, check_step
+from mpc.prediction import Horizon, Predictor
 from mpc.steady import SteadySurge, zero_thrust_rps
 from mpc.target_filter import TargetPrediction, predict_target
 from mpc.types import OwnShip, Setpoint, StepStatus, TargetTrack
@@ -218,6 +218,8 @@ class Bompc:
         self._substeps = self._choose_substeps()
         self._steady = SteadySurge.of(vessel)
         self._mem: _Memory | None = None
+        self._pred: Predictor | None = None
+        self._horizons: dict[tuple[int, float, int, int, float], Horizon] = {}
         self.last_error = ""
         """Why the last held step failed (empty when it did not)."""
 
@@ -328,34 +330,43 @@ class Bompc:
 
         Commands are scalars (held, N_C = 1) or arrays of N_C moves, the last held.
         """
-        v = self.vessel
-        env = self.env
-        step_s = self.params.t_c_s if step_s is None else step_s
-        m = max(1, math.ceil(step_s * self._substeps / self.params.t_c_s - 1e-9))
-        h = step_s / m
         n_seq = np.atleast_1d(np.asarray(n_cmd, dtype=float))
         d_seq = np.atleast_1d(np.asarray(d_cmd, dtype=float))
-        state = np.array([own.u_mps, own.v_mps, own.r_rad_s, own.x_m, own.y_m, own.psi_rad])
-        n_act, d_act = own.n_rps, own.delta_rad
-        bias = self._mem.surge_bias_mps2 if self._mem is not None else 0.0
-        u = np.empty(steps + 1)
-        vv = np.empty(steps + 1)
-        psi = np.empty(steps + 1)
-        x = np.empty(steps + 1)
-        y = np.empty(steps + 1)
-        u[0], vv[0], psi[0], x[0], y[0] = state[0], state[1], state[5], state[3], state[4]
-        for j in range(steps):
-            nc = float(n_seq[min(j, n_seq.size - 1)])
-            dc = float(d_seq[min(j, d_seq.size - 1)])
-            for _ in range(m):
-                n_act, d_act = step_actuators(nc, dc, n_act, d_act, h, v)
-                state = rk4_step(state, n_act, d_act, h, v, env)
-                state[0] += bias * h  # the observed surge disturbance (D12), split off RK4
-            u[j + 1], vv[j + 1], psi[j + 1] = state[0], state[1], state[5]
-            x[j + 1], y[j + 1] = state[3], state[4]
-        if not np.all(np.isfinite(u)) or not np.all(np.isfinite(psi)):
+        hz = self._horizon(steps, step_s, max(n_seq.size, d_seq.size))
+        if n_seq.size < hz.moves:
+            n_seq = np.full(hz.moves, n_seq[-1])
+        if d_seq.size < hz.moves:
+            d_seq = np.full(hz.moves, d_seq[-1])
+        out = self._predictor().roll(self._start(own), own.n_rps, own.delta_rad, n_seq, d_seq,
+                                     hz, self._bias())
+        if not np.all(np.isfinite(out[:, 0])) or not np.all(np.isfinite(out[:, 2])):
             raise ArithmeticError("non-finite own-ship rollout")
-        return _Rollout(u, vv, psi, x, y)
+        return _Rollout(out[:, 0], out[:, 1], out[:, 2], out[:, 3], out[:, 4])
+
+    def _start(self, own: OwnShip) -> NDArray[np.float64]:
+        return np.array([own.u_mps, own.v_mps, own.r_rad_s, own.x_m, own.y_m, own.psi_rad])
+
+    def _bias(self) -> NDArray[np.float64]:
+        """The observed disturbance accelerations (surge, sway, yaw) the rollout carries."""
+        mem = self._mem
+        return np.array([mem.surge_bias_mps2 if mem is not None else 0.0, 0.0, 0.0])
+
+    def _predictor(self) -> Predictor:
+        """The compiled model of this vessel in the controller's environment (cached)."""
+        if self._pred is None or self._pred.env is not self.env:
+            self._pred = Predictor(self.vessel, self.env)
+        return self._pred
+
+    def _horizon(self, steps: int, step_s: float | None, moves: int) -> Horizon:
+        """``steps`` prediction steps of ``step_s`` (T_c by default), RK4-substepped."""
+        step_s = self.params.t_c_s if step_s is None else step_s
+        key = (steps, step_s, moves, self._substeps, self.params.t_c_s)
+        hz = self._horizons.get(key)
+        if hz is None:
+            m = max(1, math.ceil(step_s * self._substeps / self.params.t_c_s - 1e-9))
+            hz = Horizon.uniform(steps, step_s, m, moves)
+            self._horizons[key] = hz
+        return hz
 
     # ---- objectives --------------------------------------------------------------------
     def _references(self, nominal: _Rollout, tgt: TargetPrediction, own: OwnShip
@@ -545,8 +556,8 @@ class Bompc:
              ) -> tuple[NDArray[np.float64], NDArray[np.float64], _Rollout, float]:
         """Linearise the rollout, solve, and re-linearise while the true cost improves.
 
-        Each pass shares its rollouts between the two objectives: one sensitivity rollout
-        per decision variable and one trial rollout of the command actually to be applied.
+        Each pass takes the exact sensitivities of the rollout to every move (one compiled
+        call) and one trial rollout of the command actually to be applied.
         """
         p = self.params
         psi_h, u_h = refs
@@ -556,8 +567,7 @@ class Bompc:
         e_u, e_psi = self._errors(roll, psi_h, u_h, mem, n)
         cost = self._cost(e_u, e_psi, n, d, lim)
         for it in range(p.sqp_iters_max):
-            s_un, s_pn = self._sensitivity(own, "n", n, d, roll, lim)
-            s_ud, s_pd = self._sensitivity(own, "d", n, d, roll, lim)
+            _, s_un, s_pn, s_ud, s_pd = self._sensitivities(own, n, d, p.n_p)
             n_new, d_new, lin_cost = self._qp(e_u, e_psi, n, d, s_un, s_pn, s_ud, s_pd,
                                               bounds, lim, info)
             trial = self._rollout(own, n_new, d_new, p.n_p)
@@ -617,30 +627,31 @@ class Bompc:
         return _Bounds(lb_n, ub_n, lb_d, ub_d, rate_g,
                        np.full(2 * (nc - 1), lim.dn_max), np.full(2 * (nc - 1), lim.dd_max))
 
-    def _sensitivity(self, own: OwnShip, which: str, n_moves: NDArray[np.float64],
-                     d_moves: NDArray[np.float64], base: _Rollout, lim: Limits
-                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """∂u(k+j)/∂z and ∂Ψ(k+j)/∂z of the rollout by one-sided finite differences."""
+    def _sensitivities(self, own: OwnShip, n_moves: NDArray[np.float64],
+                       d_moves: NDArray[np.float64], steps: int
+                       ) -> tuple[_Rollout, NDArray[np.float64], NDArray[np.float64],
+                                  NDArray[np.float64], NDArray[np.float64]]:
+        """The rollout and ∂u(k+j)/∂z, ∂Ψ(k+j)/∂z for z = n moves, δ moves: exact
+        (complex-step, mpc.prediction), all from one compiled call.
+
+        The surge rows end with the terminal row, which depends on the last move of n alone
+        (through u_ss(n)).
+        """
         nc = n_moves.size
-        steps = base.u.size - 1
-        s_u = np.empty((steps + 1, nc))
-        s_psi = np.empty((steps, nc))
-        top = lim.n_max if which == "n" else lim.d_max
-        eps = 1e-3 * top
-        for i in range(nc):
-            nn, dd = n_moves.copy(), d_moves.copy()
-            z = nn if which == "n" else dd
-            # Perturb into the regime: astern (z ≤ 0) downwards, ahead upwards unless at n_max.
-            step = -eps if z[i] <= 0.0 or z[i] + eps > top else eps
-            z[i] += step
-            pert = self._rollout(own, nn, dd, steps)
-            s_u[:steps, i] = (pert.u[1:] - base.u[1:]) / step
-            s_psi[:, i] = (pert.psi[1:] - base.psi[1:]) / step
-        # The terminal row depends on the last move of n alone (through u_ss(n)).
-        s_u[steps, :] = 0.0
-        if which == "n":
-            s_u[steps, nc - 1] = self._terminal_scale() * self._steady.slope(float(n_moves[-1]))
-        return s_u, s_psi
+        hz = self._horizon(steps, None, nc)
+        out, sens = self._predictor().roll_sens(self._start(own), own.n_rps, own.delta_rad,
+                                                n_moves, d_moves, hz, self._bias())
+        if not np.all(np.isfinite(out)) or not np.all(np.isfinite(sens)):
+            raise ArithmeticError("non-finite own-ship rollout or sensitivity")
+        roll = _Rollout(out[:, 0], out[:, 1], out[:, 2], out[:, 3], out[:, 4])
+        s_un = np.zeros((steps + 1, nc))
+        s_ud = np.zeros((steps + 1, nc))
+        s_un[:steps] = sens[:nc, 1:, 0].T
+        s_ud[:steps] = sens[nc:, 1:, 0].T
+        s_un[steps, nc - 1] = self._terminal_scale() * self._steady.slope(float(n_moves[-1]))
+        s_pn = sens[:nc, 1:, 2].T.copy()
+        s_pd = sens[nc:, 1:, 2].T.copy()
+        return roll, s_un, s_pn, s_ud, s_pd
 
     def _qp(self, e_u: NDArray[np.float64], e_psi: NDArray[np.float64],
             n: NDArray[np.float64], d: NDArray[np.float64], s_un: NDArray[np.float64],

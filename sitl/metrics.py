@@ -34,6 +34,8 @@ METRIC_KEYS = (
     "prop_travel_rps",
     "prop_energy_kj",
     "held_steps",
+    "tail_range_rms_m",
+    "tail_rudder_reversals_per_min",
     "sim_s",
     "step_ms_median",
     "step_ms_p99",
@@ -48,6 +50,8 @@ _DECIMALS = {
     "rudder_travel_deg": 3,
     "prop_travel_rps": 4,
     "prop_energy_kj": 2,
+    "tail_range_rms_m": 4,
+    "tail_rudder_reversals_per_min": 3,
     "sim_s": 3,
     "step_ms_median": 3,
     "step_ms_p99": 3,
@@ -127,6 +131,27 @@ def reversals(values: ArrayLike, deadband: float) -> int:
     return count
 
 
+TAIL_FRACTION = 1.0 / 3.0
+"""The steady-state metrics (``tail_*``) are taken over the last third of the run."""
+
+
+def tail_slice(n_samples: int) -> slice:
+    """The last TAIL_FRACTION of a run's samples."""
+    return slice(round(n_samples * (1.0 - TAIL_FRACTION)), None)
+
+
+def reversals_per_min(t_s: ArrayLike, values: ArrayLike, deadband: float) -> float:
+    """Reversals (``reversals``) per minute of the span the samples cover.
+
+    The steady-state limit-cycle figure: a rudder that holds a standing angle against a
+    steady set makes no reversals, a rudder hunting between two angles makes one per
+    half-period (a 190 s cycle: 0.63 per minute).
+    """
+    t = np.asarray(t_s, dtype=float)
+    span_min = float(t[-1] - t[0]) / 60.0 if t.size > 1 else 0.0
+    return reversals(values, deadband) / span_min if span_min > 0.0 else 0.0
+
+
 def energy_kj(t_s: ArrayLike, power_w: ArrayLike) -> float:
     """∫ P dt by the trapezoid rule, in kJ."""
     t = np.asarray(t_s, dtype=float)
@@ -161,6 +186,7 @@ def compute_metrics(
                                 series["tgt_course_rad"][sl])
         rms = range_rms(rng[sl], d_opt[sl])
     steps = np.asarray(step_ms, dtype=float)
+    tail = tail_slice(t.size)
     out: dict[str, float | int | None] = {
         "settle_s": settle,
         "in_zone_fraction": frac,
@@ -171,6 +197,9 @@ def compute_metrics(
         "prop_travel_rps": travel(series["n_rps"]),
         "prop_energy_kj": energy_kj(t, series["shaft_power_w"]),
         "held_steps": int(held_steps),
+        "tail_range_rms_m": range_rms(rng[tail], d_opt[tail]) if rng.size else None,
+        "tail_rudder_reversals_per_min": reversals_per_min(
+            t[tail], np.degrees(series["delta_rad"][tail]), REVERSAL_DEADBAND_DEG),
         "sim_s": float(t[-1] - t[0]) if t.size else 0.0,
         "step_ms_median": float(np.median(steps)) if steps.size else None,
         "step_ms_p99": float(np.percentile(steps, 99)) if steps.size else None,
