@@ -54,17 +54,21 @@ class BompcParams:
     """Eq. 17: weight on the rudder angle itself, per (δ / δ_max)²."""
     r1_move: float = 10.0
     """Weight on each change of n, per (Δn / n_max)² (move suppression; not the paper's)."""
-    r2_move: float = 0.25
+    r2_move: float = 2.0
     """Weight on each change of δ, per (Δδ / δ_max)² (move suppression; not the paper's)."""
     r1_travel: float = 0.0
     """Weight on each |Δn| / n_max (the propeller's travel, an L1 term; not the paper's)."""
-    r2_travel: float = 0.09
+    r2_travel: float = 0.01
     """Weight on each |Δδ| / δ_max (the rudder's travel, an L1 term; not the paper's)."""
     regime_travel_weight: float = 0.03
     """Ahead/astern plans pay this per n_max of propeller travel (Σ|Δn| over the plan, D20)."""
     regime_hysteresis: float = 0.9
     """A switch of propulsion regime must beat staying by this factor (D20)."""
     regime_dwell_steps: int = 6
+    astern_overspeed: float = 0.0
+    """AHEAD → ASTERN is considered only if coasting leaves a mean overspeed above this, per
+    service speed, over the look-ahead (D26): no astern pulse where easing off would do
+    (0: off, every braking plan is weighed)."""
     """After a switch, the regime is kept at least this many steps (no chattering, D20)."""
     n_p: int = 10
     n_c: int = 1
@@ -84,6 +88,20 @@ class BompcParams:
     wind, hull fouling); its filtered value rides along in the rollout (offset-free MPC,
     docs/decisions.md D12)."""
     bias_max_mps2: float = 0.5
+    current_gain: float = 0.1
+    """Per-step gain of the current observer (0: none; D25): the one-step sway error is
+    the current across the ship the model misses; the estimate rides along in the rollout
+    (hull forces on the water-relative velocity, positions on the ground velocity)."""
+    current_max_mps: float = 4.0
+    yaw_bias_gain: float = 0.1
+    """Per-step gain of the yaw-disturbance observer (0: none; D25): the one-step yaw-rate
+    error over T_c is a yaw acceleration the model misses (a wind moment)."""
+    yaw_bias_max_rad_s2: float = 0.005
+    rudder_trim_gain: float = 0.0
+    """Per-step gain of the standing-rudder estimate δ_trim, the applied rudder low-passed
+    (time constant T_c / gain): Eq. 17's r2 weighs δ − δ_trim, so a standing rudder against a
+    steady set costs nothing once held, and the heading keeps no offset (0: δ itself, as in
+    the paper; D25)."""
     zero_thrust_floor: bool = True
     """Keep n at or above the rev/s where the propeller starts to give thrust (the trap)."""
     sqp_iters_max: int = 3
@@ -154,6 +172,7 @@ class _Rollout:
     psi: NDArray[np.float64]
     x: NDArray[np.float64]
     y: NDArray[np.float64]
+    r: NDArray[np.float64]
 
 
 @dataclass(slots=True)
@@ -164,7 +183,16 @@ class _Memory:
     d_cmd: float
     pred_u1: float = math.nan
     pred_psi1: float = math.nan
+    pred_v1: float = math.nan
+    pred_r1: float = math.nan
     surge_bias_mps2: float = 0.0
+    yaw_bias_rad_s2: float = 0.0
+    current_ne_mps: tuple[float, float] = (0.0, 0.0)
+    """The estimated current (north, east), set towards (D25)."""
+    dv1_dcurrent: float = 0.0
+    """∂v(k+1)/∂(current across the ship) of the last one-step prediction."""
+    d_trim: float = 0.0
+    """The standing rudder (the applied one, low-passed): Eq. 17's r2 acts on δ − d_trim."""
     astern: bool = False
     """The propulsion regime: True once switched to ASTERN (D20)."""
     steps: int = 0
@@ -293,9 +321,12 @@ class Bompc:
         if roll is not None:
             # The one-step prediction of the command applied, for e_p(k) at the next step.
             mem.pred_u1, mem.pred_psi1 = float(roll.u[1]), float(roll.psi[1])
+            mem.pred_v1, mem.pred_r1 = float(roll.v[1]), float(roll.r[1])
+            mem.dv1_dcurrent = self._dv1_dcurrent(own, n_new, d_new) if roll is not None else 0.0
         else:
-            mem.pred_u1 = mem.pred_psi1 = math.nan
+            mem.pred_u1 = mem.pred_psi1 = mem.pred_v1 = mem.pred_r1 = math.nan
         mem.n_cmd, mem.d_cmd = n_new, d_new
+        mem.d_trim += p.rudder_trim_gain * (d_new - mem.d_trim)  # D25
         rng = math.hypot(target.x_m - own.x_m, target.y_m - own.y_m)
         return Setpoint(
             n_rps=n_new, delta_rad=d_new, status=status, range_m=rng,
@@ -321,6 +352,40 @@ class Bompc:
             b = mem.surge_bias_mps2 + p.bias_gain * mem.e_pu / p.t_c_s
             mem.surge_bias_mps2 = max(-p.bias_max_mps2, min(p.bias_max_mps2, b))
         mem.e_ppsi = wrap_pi(own.psi_rad - mem.pred_psi1)
+        # Sway and yaw (D25). The one-step sway error is read as the current across the
+        # ship the model misses (set and drift: ground- against water-referenced velocity),
+        # a Gauss-Newton step through ∂v(k+1)/∂current; the one-step yaw-rate error as a
+        # yaw acceleration (a wind moment), as the surge error is (D12).
+        if not (math.isfinite(mem.pred_v1) and math.isfinite(mem.pred_r1)
+                and math.isfinite(own.v_mps) and math.isfinite(own.r_rad_s)):
+            return
+        if p.current_gain > 0.0 and mem.dv1_dcurrent > 0.02:
+            step = p.current_gain * (own.v_mps - mem.pred_v1) / mem.dv1_dcurrent
+            cn = mem.current_ne_mps[0] - step * math.sin(own.psi_rad)
+            ce = mem.current_ne_mps[1] + step * math.cos(own.psi_rad)
+            speed = math.hypot(cn, ce)
+            if speed > p.current_max_mps:
+                cn, ce = cn * p.current_max_mps / speed, ce * p.current_max_mps / speed
+            mem.current_ne_mps = (cn, ce)
+        if p.yaw_bias_gain > 0.0:
+            br = mem.yaw_bias_rad_s2 + p.yaw_bias_gain / p.t_c_s * (own.r_rad_s - mem.pred_r1)
+            mem.yaw_bias_rad_s2 = max(-p.yaw_bias_max_rad_s2, min(p.yaw_bias_max_rad_s2, br))
+
+    def _dv1_dcurrent(self, own: OwnShip, n: float, d: float) -> float:
+        """∂v(k+1)/∂(current across the ship): how much of a missed cross current the next
+        sway speed shows (about T_c over the sway time constant)."""
+        hz = self._horizon(1, None, 1)
+        eps = 0.01
+        b0 = self._bias()
+        b1 = b0.copy()
+        b1[3] -= eps * math.sin(own.psi_rad)
+        b1[4] += eps * math.cos(own.psi_rad)
+        pred = self._predictor()
+        s0 = self._start(own)
+        nn, dd = np.array([n]), np.array([d])
+        v0 = pred.roll(s0, own.n_rps, own.delta_rad, nn, dd, hz, b0)[1, 1]
+        v1 = pred.roll(s0, own.n_rps, own.delta_rad, nn, dd, hz, b1)[1, 1]
+        return float((v1 - v0) / eps)
 
     # ---- prediction ------------------------------------------------------------------
     def _rollout(self, own: OwnShip, n_cmd: float | NDArray[np.float64],
@@ -341,7 +406,7 @@ class Bompc:
                                      hz, self._bias())
         if not np.all(np.isfinite(out[:, 0])) or not np.all(np.isfinite(out[:, 2])):
             raise ArithmeticError("non-finite own-ship rollout")
-        return _Rollout(out[:, 0], out[:, 1], out[:, 2], out[:, 3], out[:, 4])
+        return _Rollout(out[:, 0], out[:, 1], out[:, 2], out[:, 3], out[:, 4], out[:, 5])
 
     def _start(self, own: OwnShip) -> NDArray[np.float64]:
         return np.array([own.u_mps, own.v_mps, own.r_rad_s, own.x_m, own.y_m, own.psi_rad])
@@ -349,7 +414,9 @@ class Bompc:
     def _bias(self) -> NDArray[np.float64]:
         """The observed disturbance accelerations (surge, sway, yaw) the rollout carries."""
         mem = self._mem
-        return np.array([mem.surge_bias_mps2 if mem is not None else 0.0, 0.0, 0.0])
+        if mem is None:
+            return np.zeros(5)
+        return np.array([mem.surge_bias_mps2, 0.0, mem.yaw_bias_rad_s2, *mem.current_ne_mps])
 
     def _predictor(self) -> Predictor:
         """The compiled model of this vessel in the controller's environment (cached)."""
@@ -394,9 +461,14 @@ class Bompc:
         us = self.vessel.service_speed_mps
         e_u = np.empty(u_h.size + 1)
         e_u[:-1] = (roll.u[1:] + p.h_u * mem.e_pu - u_h) / us  # Eq. 8-9
-        # Steady speed with the observed disturbance: u_ss(n) + a_d·τ_u(n).
+        # Steady speed with the observed disturbance: u_ss(n) + a_d·τ_u(n) through the water.
         n_last = float(n_moves[-1])
         u_ss = self._steady.speed(n_last) + mem.surge_bias_mps2 * self._steady.tau(n_last)
+        # ...through the water: over the ground add the current along the final heading (D25).
+        cn, ce = mem.current_ne_mps
+        env_n, env_e = self.env.current_ne_mps()
+        psi_n = float(roll.psi[-1])
+        u_ss += (cn + env_n) * math.cos(psi_n) + (ce + env_e) * math.sin(psi_n)
         e_u[-1] = self._terminal_scale() * (u_ss - float(u_h[-1])) / us
         psi_c = roll.psi[1:] + p.h_psi * mem.e_ppsi  # Eq. 15 with e_pΨ(k-1)
         e_psi = wrap_pi_array(psi_c - psi_h)  # Eq. 16, wrapped to (-π, π]
@@ -440,17 +512,25 @@ class Bompc:
                 switch_plans = [self._ramp_plan(mem, lim, False, u_h)]
             else:
                 stay_plans = [stay_plan]
+                # Astern only where braking is needed (D26): when coasting (ahead, down to the
+                # zero-thrust floor at full rate) would still leave the ship too fast.
                 switch_plans = self._brakings(mem, lim, u_h, lim.n_min)
-            stay = min(self._plan_cost(own, refs, mem, lim, plan, best[1])
-                       for plan in stay_plans)
-            switch, switch_plan = min(
-                ((self._plan_cost(own, refs, mem, lim, plan, best[1]), plan)
-                 for plan in switch_plans), key=lambda cp: cp[0])
-            if switch < p.regime_hysteresis * stay:
-                mem.astern = not mem.astern
-                mem.switched_at = mem.steps
-                first = np.full(nc, switch_plan[0])
-                best = (first, best[1], self._rollout(own, first, best[1], p.n_p), best[3])
+                if p.astern_overspeed > 0.0:
+                    coast = np.maximum(lim.n_floor, mem.n_cmd - self._ramp(lim))
+                    need = float(np.mean(self._plan_errors(own, refs, mem, coast, best[1])))
+                    if need <= p.astern_overspeed:
+                        switch_plans = []
+            if switch_plans:
+                stay = min(self._plan_cost(own, refs, mem, lim, plan, best[1])
+                           for plan in stay_plans)
+                switch, switch_plan = min(
+                    ((self._plan_cost(own, refs, mem, lim, plan, best[1]), plan)
+                     for plan in switch_plans), key=lambda cp: cp[0])
+                if switch < p.regime_hysteresis * stay:
+                    mem.astern = not mem.astern
+                    mem.switched_at = mem.steps
+                    first = np.full(nc, switch_plan[0])
+                    best = (first, best[1], self._rollout(own, first, best[1], p.n_p), best[3])
         info["astern"] = 1.0 if mem.astern else 0.0
         n_best, d_best, roll_best, cost = best
         info["cost"] = cost
@@ -531,6 +611,23 @@ class Bompc:
         _, d_out, roll_out, cost = self._sqp(own, refs, mem, lim, first, d, roll, b, info)
         return first, d_out, roll_out, cost
 
+    def _plan_full(self, plan: NDArray[np.float64]) -> NDArray[np.float64]:
+        """A propeller plan over the whole look-ahead (its last value held)."""
+        k = BRANCH_LOOKAHEAD * self.params.n_p
+        return np.concatenate([plan, np.full(max(0, k - plan.size), plan[-1])])
+
+    def _plan_errors(self, own: OwnShip, refs: tuple[NDArray[np.float64], NDArray[np.float64]],
+                     mem: _Memory, plan: NDArray[np.float64], d: NDArray[np.float64]
+                     ) -> NDArray[np.float64]:
+        """A plan's normalised speed errors over the look-ahead (u_h held at its end)."""
+        p = self.params
+        k = BRANCH_LOOKAHEAD
+        full = self._plan_full(plan)
+        # Coarse steps of k·T_c (the decision is slow; RK4 substeps keep them stable).
+        roll = self._rollout(own, full[k - 1::k], d, p.n_p, step_s=k * p.t_c_s)
+        u_h_fine = np.concatenate([refs[1], np.full(k * p.n_p - refs[1].size, refs[1][-1])])
+        return (roll.u[1:] + p.h_u * mem.e_pu - u_h_fine[k - 1::k]) / self.vessel.service_speed_mps
+
     def _plan_cost(self, own: OwnShip, refs: tuple[NDArray[np.float64], NDArray[np.float64]],
                    mem: _Memory, lim: Limits, plan: NDArray[np.float64],
                    d: NDArray[np.float64]) -> float:
@@ -540,12 +637,8 @@ class Bompc:
         tens of seconds, past the QP's horizon. Plans pay for their propeller travel too.
         """
         p = self.params
-        k = BRANCH_LOOKAHEAD
-        full = np.concatenate([plan, np.full(max(0, k * p.n_p - plan.size), plan[-1])])
-        # Coarse steps of k·T_c (the decision is slow; RK4 substeps keep them stable).
-        roll = self._rollout(own, full[k - 1::k], d, p.n_p, step_s=k * p.t_c_s)
-        u_h_fine = np.concatenate([refs[1], np.full(k * p.n_p - refs[1].size, refs[1][-1])])
-        e_u = (roll.u[1:] + p.h_u * mem.e_pu - u_h_fine[k - 1::k]) / self.vessel.service_speed_mps
+        full = self._plan_full(plan)
+        e_u = self._plan_errors(own, refs, mem, plan, d)
         travel = float(np.sum(np.abs(np.diff(full, prepend=mem.n_cmd)))) / lim.n_max
         return (p.q1 * float(e_u @ e_u) + p.r1 * (plan[0] / lim.n_max) ** 2
                 + p.regime_travel_weight * travel)
@@ -591,7 +684,7 @@ class Bompc:
         dd = np.diff(d_moves, prepend=mem.d_cmd) / lim.d_max
         return (p.q1 * float(e_u @ e_u) + p.r1 * float(np.sum((n_moves / lim.n_max) ** 2))
                 + p.q2 * float(e_psi @ e_psi)
-                + p.r2 * float(np.sum((d_moves / lim.d_max) ** 2))
+                + p.r2 * float(np.sum(((d_moves - mem.d_trim) / lim.d_max) ** 2))
                 + self._r1_move() * float(dn @ dn) + p.r2_move * float(dd @ dd)
                 + p.r1_travel * float(np.sum(np.abs(dn))) + p.r2_travel * float(np.sum(np.abs(dd))))
 
@@ -643,7 +736,7 @@ class Bompc:
                                                 n_moves, d_moves, hz, self._bias())
         if not np.all(np.isfinite(out)) or not np.all(np.isfinite(sens)):
             raise ArithmeticError("non-finite own-ship rollout or sensitivity")
-        roll = _Rollout(out[:, 0], out[:, 1], out[:, 2], out[:, 3], out[:, 4])
+        roll = _Rollout(out[:, 0], out[:, 1], out[:, 2], out[:, 3], out[:, 4], out[:, 5])
         s_un = np.zeros((steps + 1, nc))
         s_ud = np.zeros((steps + 1, nc))
         s_un[:steps] = sens[:nc, 1:, 0].T
@@ -675,6 +768,7 @@ class Bompc:
                                   np.full(nc, p.r2 / lim.d_max**2)])
             big_p = 2.0 * (s.T @ (w_e[:, None] * s) + np.diag(w_z))
             big_c = 2.0 * s.T @ (w_e * (e - s @ z))
+            big_c[nc:] -= 2.0 * (p.r2 / lim.d_max**2) * self._mem.d_trim
             mp_n, mc_n = self._move_terms(nc, float(self._mem.n_cmd), self._r1_move(), lim.n_max)
             mp_d, mc_d = self._move_terms(nc, float(self._mem.d_cmd), p.r2_move, lim.d_max)
             big_p[:nc, :nc] += mp_n
@@ -703,7 +797,8 @@ class Bompc:
             # Eq. 17-18: heading QP over δ with n held (the heading sensitivity to δ only).
             mp, mc = self._move_terms(nc, float(self._mem.d_cmd), p.r2_move, lim.d_max)
             big_p = 2.0 * (p.q2 * s_pd.T @ s_pd + (p.r2 / lim.d_max**2) * np.eye(nc)) + mp
-            big_c = 2.0 * p.q2 * s_pd.T @ (e_psi - s_pd @ d) + mc
+            big_c = (2.0 * p.q2 * s_pd.T @ (e_psi - s_pd @ d) + mc
+                     - 2.0 * (p.r2 / lim.d_max**2) * self._mem.d_trim)
             d_new = self._solve_travel(
                 big_p, big_c, b.lb_d, b.ub_d, b.rate_g, b.rate_h_d,
                 [(float(self._mem.d_cmd), lim.dd_max, p.r2_travel / lim.d_max)], info)

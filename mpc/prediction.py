@@ -17,9 +17,9 @@ Jacobian's. The same compiled code runs on float64 (values) and complex128 (deri
 
 A rollout is a sequence of prediction steps of given lengths (s) with the moves held over
 given steps (``move_of_step``): N_P steps of T_c with N_C moves, or a long horizon of coarse
-steps with blocked moves. ``bias`` is an acceleration (surge, sway m/s², yaw rad/s²) added
-each substep: the disturbance the observer sees and the model does not (docs/decisions.md
-D12, D24).
+steps with blocked moves. ``bias`` holds accelerations (surge, sway m/s², yaw rad/s²) added
+each substep and an estimated current (north, east m/s) added to the environment's: the
+disturbances the observers see and the model does not (docs/decisions.md D12, D25).
 """
 
 from __future__ import annotations
@@ -48,8 +48,8 @@ _CS_H = 1e-30
  _NV, _NR, _NVVV, _NVVR, _NVRR, _NRRR,
  _DP, _NPROP, _OMTP, _WP0, _XP, _K0, _K1, _K2, _AST, _JMAX, _RD4, _SLIPK,
  _ETA, _EPS, _KAPPA, _LR, _GM, _GP, _FNK, _OMTR, _OPAH, _XRAH, _UFL,
- _CN, _CE, _WN, _WE, _CURRENTY,
- _DMAX, _DRATE, _NRATE, _TAU, _NMIN, _NMAXV, _NCONST) = range(61)
+ _CN, _CE, _WN, _WE,
+ _DMAX, _DRATE, _NRATE, _TAU, _NMIN, _NMAXV, _NCONST) = range(60)
 
 
 def _atan2(y, x):
@@ -95,13 +95,14 @@ def _curve(c, u_in, n_abs):
 
 
 @njit(cache=True)
-def _rhs(c, kx, ky, kn, u, v, r, psi, n, delta):
-    """(u̇, v̇, ṙ) of mmg._derivs, scalar, for float or complex arguments."""
+def _rhs(c, kx, ky, kn, u, v, r, psi, n, delta, cn, ce):
+    """(u̇, v̇, ṙ) of mmg._derivs, scalar, for float or complex arguments; (cn, ce) is the
+    current (m/s north, east)."""
     cos_psi = np.cos(psi)
     sin_psi = np.sin(psi)
-    if c[_CURRENTY] != 0.0:
-        u_c = c[_CN] * cos_psi + c[_CE] * sin_psi
-        v_c = -c[_CN] * sin_psi + c[_CE] * cos_psi
+    if cn != 0.0 or ce != 0.0:
+        u_c = cn * cos_psi + ce * sin_psi
+        v_c = -cn * sin_psi + ce * cos_psi
     else:
         u_c = cos_psi * 0.0
         v_c = cos_psi * 0.0
@@ -183,7 +184,7 @@ def _roll(c, kx, ky, kn, s0, n0, d0, n_moves, d_moves, move_of_step, step_s, sub
           out):
     """RK4 rollout (integrate._rk4_scalar) with the actuators (actuators.step_actuators).
 
-    out[j] = (u, v, psi, x, y) after j steps; out[0] is the start. Moves may be complex.
+    out[j] = (u, v, psi, x, y, r) after j steps; out[0] is the start. Moves may be complex.
     """
     u = s0[0] + 0.0 * n_moves[0]
     v = s0[1] + 0.0 * n_moves[0]
@@ -193,7 +194,9 @@ def _roll(c, kx, ky, kn, s0, n0, d0, n_moves, d_moves, move_of_step, step_s, sub
     psi = s0[5] + 0.0 * n_moves[0]
     n_act = n0 + 0.0 * n_moves[0]
     d_act = d0 + 0.0 * n_moves[0]
-    out[0, 0], out[0, 1], out[0, 2], out[0, 3], out[0, 4] = u, v, psi, x, y
+    out[0, 0], out[0, 1], out[0, 2], out[0, 3], out[0, 4], out[0, 5] = u, v, psi, x, y, r
+    cn = c[_CN] + bias[3]
+    ce = c[_CE] + bias[4]
     for j in range(step_s.size):
         k = move_of_step[j]
         m = subs[j]
@@ -207,19 +210,19 @@ def _roll(c, kx, ky, kn, s0, n0, d0, n_moves, d_moves, move_of_step, step_s, sub
             d_act = d_act + _clip(dc - d_act, -d_step, d_step)
             n_act = n_act + _clip(gain * (nc - n_act), -n_step, n_step)
             hh = 0.5 * h
-            a1, b1, c1 = _rhs(c, kx, ky, kn, u, v, r, psi, n_act, d_act)
+            a1, b1, c1 = _rhs(c, kx, ky, kn, u, v, r, psi, n_act, d_act, cn, ce)
             cp, sp = np.cos(psi), np.sin(psi)
             x1, y1, p1 = u * cp - v * sp, u * sp + v * cp, r
             u2, v2, r2, ps2 = u + hh * a1, v + hh * b1, r + hh * c1, psi + hh * p1
-            a2, b2, c2 = _rhs(c, kx, ky, kn, u2, v2, r2, ps2, n_act, d_act)
+            a2, b2, c2 = _rhs(c, kx, ky, kn, u2, v2, r2, ps2, n_act, d_act, cn, ce)
             cp, sp = np.cos(ps2), np.sin(ps2)
             x2, y2, p2 = u2 * cp - v2 * sp, u2 * sp + v2 * cp, r2
             u3, v3, r3, ps3 = u + hh * a2, v + hh * b2, r + hh * c2, psi + hh * p2
-            a3, b3, c3 = _rhs(c, kx, ky, kn, u3, v3, r3, ps3, n_act, d_act)
+            a3, b3, c3 = _rhs(c, kx, ky, kn, u3, v3, r3, ps3, n_act, d_act, cn, ce)
             cp, sp = np.cos(ps3), np.sin(ps3)
             x3, y3, p3 = u3 * cp - v3 * sp, u3 * sp + v3 * cp, r3
             u4, v4, r4, ps4 = u + h * a3, v + h * b3, r + h * c3, psi + h * p3
-            a4, b4, c4 = _rhs(c, kx, ky, kn, u4, v4, r4, ps4, n_act, d_act)
+            a4, b4, c4 = _rhs(c, kx, ky, kn, u4, v4, r4, ps4, n_act, d_act, cn, ce)
             cp, sp = np.cos(ps4), np.sin(ps4)
             x4, y4, p4 = u4 * cp - v4 * sp, u4 * sp + v4 * cp, r4
             s6 = h / 6.0
@@ -230,7 +233,7 @@ def _roll(c, kx, ky, kn, s0, n0, d0, n_moves, d_moves, move_of_step, step_s, sub
             y = y + s6 * (y1 + 2.0 * y2 + 2.0 * y3 + y4)
             psi = psi + s6 * (p1 + 2.0 * p2 + 2.0 * p3 + p4)
         out[j + 1, 0], out[j + 1, 1], out[j + 1, 2] = u, v, psi
-        out[j + 1, 3], out[j + 1, 4] = x, y
+        out[j + 1, 3], out[j + 1, 4], out[j + 1, 5] = x, y, r
 
 
 @njit(cache=True)
@@ -270,7 +273,6 @@ def _pack(vessel: Vessel, env: Environment) -> NDArray[np.float64]:
     cn, ce = env.current_ne_mps()
     wn, we = env.wind_ne_mps()
     p[[_CN, _CE, _WN, _WE]] = cn, ce, wn, we
-    p[_CURRENTY] = 1.0 if env.current_speed_mps != 0.0 else 0.0
     p[[_DMAX, _DRATE, _NRATE, _TAU, _NMIN, _NMAXV]] = (
         vessel.rudder_max_rad, vessel.rudder_rate_max_rad_s, vessel.n_rate_max_rps_s,
         vessel.prop_time_constant_s, vessel.n_min_rps, vessel.n_max_rps)
@@ -318,8 +320,8 @@ class Predictor:
     def roll(self, s0: NDArray[np.float64], n0: float, d0: float, n_moves: NDArray[np.float64],
              d_moves: NDArray[np.float64], hz: Horizon, bias: NDArray[np.float64]
              ) -> NDArray[np.float64]:
-        """(steps + 1, 5) array of (u, v, psi, x, y): the start, then after each step."""
-        out = np.empty((hz.steps + 1, 5))
+        """(steps + 1, 6) array of (u, v, psi, x, y, r): the start, then after each step."""
+        out = np.empty((hz.steps + 1, 6))
         n_moves = np.ascontiguousarray(n_moves, dtype=float)
         d_moves = np.ascontiguousarray(d_moves, dtype=float)
         _roll(self._c, self._kx, self._ky, self._kn, s0, float(n0), float(d0), n_moves, d_moves,
@@ -329,11 +331,11 @@ class Predictor:
     def roll_sens(self, s0: NDArray[np.float64], n0: float, d0: float,
                   n_moves: NDArray[np.float64], d_moves: NDArray[np.float64], hz: Horizon,
                   bias: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The rollout and its exact sensitivities, (K, steps + 1, 5) for K = N_n + N_δ moves."""
+        """The rollout and its exact sensitivities, (K, steps + 1, 6) for K = N_n + N_δ moves."""
         n_moves = np.ascontiguousarray(n_moves, dtype=float)
         d_moves = np.ascontiguousarray(d_moves, dtype=float)
-        out = np.empty((hz.steps + 1, 5))
-        sens = np.empty((n_moves.size + d_moves.size, hz.steps + 1, 5))
+        out = np.empty((hz.steps + 1, 6))
+        sens = np.empty((n_moves.size + d_moves.size, hz.steps + 1, 6))
         _roll_sens(self._c, self._kx, self._ky, self._kn, s0, float(n0), float(d0), n_moves,
                    d_moves, hz.move_of_step, hz.step_s, hz.substeps, bias, out, sens)
         return out, sens

@@ -36,6 +36,7 @@ METRIC_KEYS = (
     "held_steps",
     "tail_range_rms_m",
     "tail_rudder_reversals_per_min",
+    "tail_rudder_std_deg",
     "sim_s",
     "step_ms_median",
     "step_ms_p99",
@@ -52,6 +53,7 @@ _DECIMALS = {
     "prop_energy_kj": 2,
     "tail_range_rms_m": 4,
     "tail_rudder_reversals_per_min": 3,
+    "tail_rudder_std_deg": 3,
     "sim_s": 3,
     "step_ms_median": 3,
     "step_ms_p99": 3,
@@ -145,7 +147,9 @@ def reversals_per_min(t_s: ArrayLike, values: ArrayLike, deadband: float) -> flo
 
     The steady-state limit-cycle figure: a rudder that holds a standing angle against a
     steady set makes no reversals, a rudder hunting between two angles makes one per
-    half-period (a 190 s cycle: 0.63 per minute).
+    half-period (a 190 s cycle: 0.63 per minute). A slow cycle makes few reversals, so its
+    amplitude is the other figure: ``tail_rudder_std_deg``, the rudder's standard deviation
+    over the last third (a standing rudder with sensor noise: a few tenths of a degree).
     """
     t = np.asarray(t_s, dtype=float)
     span_min = float(t[-1] - t[0]) / 60.0 if t.size > 1 else 0.0
@@ -200,6 +204,8 @@ def compute_metrics(
         "tail_range_rms_m": range_rms(rng[tail], d_opt[tail]) if rng.size else None,
         "tail_rudder_reversals_per_min": reversals_per_min(
             t[tail], np.degrees(series["delta_rad"][tail]), REVERSAL_DEADBAND_DEG),
+        "tail_rudder_std_deg": float(np.std(np.degrees(series["delta_rad"][tail])))
+        if rng.size else None,
         "sim_s": float(t[-1] - t[0]) if t.size else 0.0,
         "step_ms_median": float(np.median(steps)) if steps.size else None,
         "step_ms_p99": float(np.percentile(steps, 99)) if steps.size else None,

@@ -26,14 +26,14 @@ CASES = [
 def _reference(vessel, env, s0, n0, d0, n_moves, d_moves, hz):
     """mpc.integrate.rk4_step and mpc.actuators.step_actuators, step by step."""
     st, na, da = s0.copy(), n0, d0
-    out = [st[[0, 1, 5, 3, 4]].copy()]
+    out = [st[[0, 1, 5, 3, 4, 2]].copy()]
     for j in range(hz.steps):
         k = hz.move_of_step[j]
         h = hz.step_s[j] / hz.substeps[j]
         for _ in range(hz.substeps[j]):
             na, da = step_actuators(n_moves[k], d_moves[k], na, da, h, vessel)
             st = rk4_step(st, na, da, h, vessel, env)
-        out.append(st[[0, 1, 5, 3, 4]].copy())
+        out.append(st[[0, 1, 5, 3, 4, 2]].copy())
     return np.array(out)
 
 
@@ -49,7 +49,7 @@ def test_rollout_is_the_reference_model(name: str, env: Environment, n_cmd: floa
     n_moves = np.clip(np.array([n_cmd, 0.8 * n_cmd, n_cmd]), v.n_min_rps, v.n_max_rps)
     d_moves = np.array([d_cmd, -d_cmd, 0.5 * d_cmd])
     pred = Predictor(v, env)
-    got = pred.roll(s0, 0.5 * n_cmd, 0.0, n_moves, d_moves, hz, np.zeros(3))
+    got = pred.roll(s0, 0.5 * n_cmd, 0.0, n_moves, d_moves, hz, np.zeros(5))
     want = _reference(v, env, s0, 0.5 * n_cmd, 0.0, n_moves, d_moves, hz)
     assert np.allclose(got, want, rtol=1e-9, atol=1e-9)
 
@@ -65,7 +65,7 @@ def test_sensitivities_are_the_rollouts_derivatives(name: str, env: Environment,
     n_moves = np.clip(np.array([n_cmd, 0.9 * n_cmd]), v.n_min_rps, v.n_max_rps)
     d_moves = np.array([0.3 * d_cmd, 0.2 * d_cmd])  # inside the rudder rate: δ moves count
     pred = Predictor(v, env)
-    bias = np.array([0.01, -0.02, 1e-4])
+    bias = np.array([1e-3, -2e-3, 1e-5, 0.1 * u0, -0.05 * u0])  # accelerations, a current
     out, sens = pred.roll_sens(s0, n_moves[0], 0.0, n_moves, d_moves, hz, bias)
     assert np.array_equal(out, pred.roll(s0, n_moves[0], 0.0, n_moves, d_moves, hz, bias))
     z = np.concatenate([n_moves, d_moves])
