@@ -10,8 +10,13 @@ over the joint rollout instead (beyond the paper; docs/decisions.md). Also beyon
 where the vessel has astern, the propeller's two regimes (AHEAD, ASTERN) are chosen by a
 longer look-ahead over braking plans (D20), and the moves pay an L1 travel term (D22).
 
-Problem construction (``_build_*``) is kept apart from the solve (``_solve_qp``). A failed
-or non-finite solve never reaches the actuators: the last safe command is held and flagged.
+The concerns live apart: the prediction (mpc.prediction: compiled rollouts, exact
+sensitivities), the cost (mpc.bompc_cost), the regime choice's plans (mpc.bompc_regime) and
+the QP's limits, boxes and solve (mpc.bompc_qp); this module is the pipeline and its memory,
+with one StepContext per step. Beyond the paper, the one-step prediction errors also feed
+disturbance observers that ride along in every rollout (surge D12, current and yaw D25). A
+failed or non-finite solve never reaches the actuators: the last safe command is held and
+flagged.
 """
 
 from __future__ import annotations
@@ -23,6 +28,26 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from mpc.bompc_cost import terminal_scale, true_cost
+from mpc.bompc_qp import (
+    Bounds,
+    Limits,
+    QpSolve,
+    bounds,
+    limits,
+    move_terms,
+    solve_box_qp,
+    solve_travel,
+)
+from mpc.bompc_regime import (
+    ASTERN_SEED_FRACTION,
+    BRANCH_LOOKAHEAD,
+    REGIME_CHECK_EVERY,
+    brakings,
+    plan_full,
+    r1_move_in_force,
+    ramp_plan,
+)
 from mpc.environment import Environment
 from mpc.guidance import (
     GuidanceParams,
@@ -34,7 +59,7 @@ from mpc.guidance import (
 )
 from mpc.integrate import IntegrationStepError, check_step
 from mpc.prediction import Horizon, Predictor
-from mpc.steady import SteadySurge, zero_thrust_rps
+from mpc.steady import SteadySurge
 from mpc.target_filter import TargetPrediction, predict_target
 from mpc.types import OwnShip, Setpoint, StepStatus, TargetTrack
 from mpc.vessel import Vessel
@@ -65,10 +90,6 @@ class BompcParams:
     regime_hysteresis: float = 0.9
     """A switch of propulsion regime must beat staying by this factor (D20)."""
     regime_dwell_steps: int = 6
-    astern_overspeed: float = 0.0
-    """AHEAD → ASTERN is considered only if coasting leaves a mean overspeed above this, per
-    service speed, over the look-ahead (D26): no astern pulse where easing off would do
-    (0: off, every braking plan is weighed)."""
     """After a switch, the regime is kept at least this many steps (no chattering, D20)."""
     n_p: int = 10
     n_c: int = 1
@@ -126,45 +147,6 @@ class BompcParams:
             raise ValueError("BOMPC weights must be ≥ 0")
 
 
-@dataclass(frozen=True, slots=True)
-class Limits:
-    """Box and rate limits in force for one step (vessel file ∩ configured caps)."""
-
-    n_min: float
-    n_max: float
-    dn_max: float
-    """Largest change of n per step (Δn_max · T_c)."""
-    d_max: float
-    dd_max: float
-    """Largest change of δ per step (Δδ_max · T_c)."""
-
-    n_floor: float = 0.0
-    """Zero-thrust rev/s at the current speed (0 when the floor is off)."""
-
-    def n_box(self, n_prev: float) -> tuple[float, float]:
-        """Box and rate limits together are a box (docs/decisions.md D8).
-
-        Below the zero-thrust floor the propeller gives no thrust and the rollout's
-        sensitivity to n vanishes (the trap in docs/decisions.md D11); the box's lower
-        edge is raised to the floor, or as far towards it as the rate limit allows.
-        """
-        hi = min(self.n_max, n_prev + self.dn_max)
-        lo = max(self.n_min, n_prev - self.dn_max, min(self.n_floor, hi))
-        return (lo, hi) if lo <= hi else (hi, hi)
-
-    def n_rate_box(self, n_prev: float) -> tuple[float, float]:
-        """The propeller's hard limits for the next command: box and rate, no floor."""
-        lo = max(self.n_min, n_prev - self.dn_max)
-        hi = min(self.n_max, n_prev + self.dn_max)
-        return (lo, hi) if lo <= hi else (hi, hi)
-
-    def d_box(self, d_prev: float) -> tuple[float, float]:
-        """The rudder's box for the next command."""
-        lo = max(-self.d_max, d_prev - self.dd_max)
-        hi = min(self.d_max, d_prev + self.dd_max)
-        return (lo, hi) if lo <= hi else (0.0, 0.0)
-
-
 @dataclass(slots=True)
 class _Rollout:
     u: NDArray[np.float64]
@@ -202,30 +184,21 @@ class _Memory:
     failures: int = 0
 
 
-BRANCH_LOOKAHEAD = 3
-"""The ahead/astern choice looks this many horizons ahead (D20)."""
-REGIME_CHECK_EVERY = 3
-"""...and is reconsidered every this many steps (it is a slow decision)."""
-ASTERN_HOLDS_S = (5.0, 10.0, 20.0)
-"""Brakings tried when going astern is considered: astern for this long, then ahead again."""
-ASTERN_SEED_FRACTION = 0.25
-"""In ASTERN, an n above this fraction of n_min is linearised from the box's astern edge."""
-ASTERN_MOVE_SCALE = 0.1
-"""In ASTERN, r1_move is scaled by this: the braking was decided by the look-ahead, and
-astern thrust grows as n², so a QP that pays full move suppression only creeps (D20)."""
+@dataclass(slots=True)
+class StepContext:
+    """What one step's optimisation works with: the ship now, its references along the
+    horizon (guidance on the nominal rollout), the memory, the limits in force, and the
+    figures the step reports."""
+
+    own: OwnShip
+    psi_h: NDArray[np.float64]
+    u_h: NDArray[np.float64]
+    mem: _Memory
+    lim: Limits
+    info: dict[str, float]
 
 
-def _limits(vessel: Vessel, p: BompcParams, u_mps: float) -> Limits:
-    n_max = min(vessel.n_max_rps, p.n_max_rps)
-    floor = min(zero_thrust_rps(vessel, u_mps), n_max) if p.zero_thrust_floor else 0.0
-    return Limits(
-        n_min=vessel.n_min_rps,
-        n_max=n_max,
-        dn_max=min(vessel.n_rate_max_rps_s, p.n_rate_max_rps_s) * p.t_c_s,
-        d_max=min(vessel.rudder_max_rad, p.rudder_max_rad),
-        dd_max=min(vessel.rudder_rate_max_rad_s, p.rudder_rate_max_rad_s) * p.t_c_s,
-        n_floor=floor,
-    )
+__all__ = ["Bompc", "BompcParams", "Limits", "StepContext", "solve_box_qp"]
 
 
 class Bompc:
@@ -285,7 +258,7 @@ class Bompc:
         mem = self._mem
         assert mem is not None
         p = self.params
-        lim = _limits(self.vessel, p, own.u_mps if math.isfinite(own.u_mps) else 0.0)
+        lim = limits(self.vessel, p, own.u_mps if math.isfinite(own.u_mps) else 0.0)
         self._update_prediction_errors(own, mem)
         tgt = predict_target(target, p.n_p, p.t_c_s)
         roll: _Rollout | None = None
@@ -445,12 +418,7 @@ class Bompc:
         u_h, _, d_b = desired_speed(self.guidance, self.zone, xs, ys, psis, tx, ty, tc, tv)
         return psi_h, u_h, d_b
 
-    def _terminal_scale(self) -> float:
-        p = self.params
-        return math.sqrt(p.q_terminal / p.q1) if p.q1 > 0.0 and p.q_terminal > 0.0 else 0.0
-
-    def _errors(self, roll: _Rollout, psi_h: NDArray[np.float64], u_h: NDArray[np.float64],
-                mem: _Memory, n_moves: NDArray[np.float64]
+    def _errors(self, ctx: StepContext, roll: _Rollout, n_moves: NDArray[np.float64]
                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Eq. 8-9 and 15-16: corrected predictions minus references, normalised.
 
@@ -458,6 +426,7 @@ class Bompc:
         to, against u_h at the horizon's end, scaled so that Q1·row² = Q_T·error².
         """
         p = self.params
+        mem, psi_h, u_h = ctx.mem, ctx.psi_h, ctx.u_h
         us = self.vessel.service_speed_mps
         e_u = np.empty(u_h.size + 1)
         e_u[:-1] = (roll.u[1:] + p.h_u * mem.e_pu - u_h) / us  # Eq. 8-9
@@ -469,7 +438,7 @@ class Bompc:
         env_n, env_e = self.env.current_ne_mps()
         psi_n = float(roll.psi[-1])
         u_ss += (cn + env_n) * math.cos(psi_n) + (ce + env_e) * math.sin(psi_n)
-        e_u[-1] = self._terminal_scale() * (u_ss - float(u_h[-1])) / us
+        e_u[-1] = terminal_scale(p) * (u_ss - float(u_h[-1])) / us
         psi_c = roll.psi[1:] + p.h_psi * mem.e_ppsi  # Eq. 15 with e_pΨ(k-1)
         e_psi = wrap_pi_array(psi_c - psi_h)  # Eq. 16, wrapped to (-π, π]
         return e_u, e_psi
@@ -483,7 +452,8 @@ class Bompc:
         which no single QP covers. The ship is in one regime, AHEAD or ASTERN (where the
         vessel has astern); each step solves the QP inside the current regime's box, or, when
         crossing the dead zone, ramps towards it at full rate; and a switch of regime is made
-        only when its plan beats staying by 10% over a longer look-ahead (D20).
+        only when its plan beats staying by 10% over a longer look-ahead (D20,
+        mpc.bompc_regime).
         """
         p = self.params
         nc = p.n_c
@@ -496,156 +466,112 @@ class Bompc:
             "e_pu": mem.e_pu, "e_ppsi": mem.e_ppsi, "qp_ms": 0.0, "sqp_iters": 0.0,
             "astern": 0.0,
         }
-        refs = (psi_h, u_h)
-        e_u, _ = self._errors(roll, psi_h, u_h, mem, n)
+        ctx = StepContext(own, psi_h, u_h, mem, lim, info)
+        e_u, _ = self._errors(ctx, roll, n)
         if lim.n_min >= 0.0:
             mem.astern = False
-        best, stay_plan = self._in_regime(own, refs, mem, lim, n, d, roll, info)
+        best, stay_plan = self._in_regime(ctx, n, d, roll)
         mem.steps += 1
         if (lim.n_min < 0.0 and mem.steps % REGIME_CHECK_EVERY == 0
                 and mem.steps - mem.switched_at >= p.regime_dwell_steps
                 and (mem.astern or float(np.mean(e_u[:-1])) > 0.02
                      or mem.n_cmd < lim.n_floor)):
+            trim = self._trim(ctx)
             if mem.astern:
                 level = float(stay_plan[0]) if stay_plan[0] < 0.0 else lim.n_min
-                stay_plans = [stay_plan, *self._brakings(mem, lim, u_h, level)]
-                switch_plans = [self._ramp_plan(mem, lim, False, u_h)]
+                stay_plans = [stay_plan,
+                              *brakings(mem.n_cmd, lim, trim, level, p.n_p, p.t_c_s)]
+                switch_plans = [ramp_plan(mem.n_cmd, lim, False, trim, p.n_p)]
             else:
                 stay_plans = [stay_plan]
-                # Astern only where braking is needed (D26): when coasting (ahead, down to the
-                # zero-thrust floor at full rate) would still leave the ship too fast.
-                switch_plans = self._brakings(mem, lim, u_h, lim.n_min)
-                if p.astern_overspeed > 0.0:
-                    coast = np.maximum(lim.n_floor, mem.n_cmd - self._ramp(lim))
-                    need = float(np.mean(self._plan_errors(own, refs, mem, coast, best[1])))
-                    if need <= p.astern_overspeed:
-                        switch_plans = []
-            if switch_plans:
-                stay = min(self._plan_cost(own, refs, mem, lim, plan, best[1])
-                           for plan in stay_plans)
-                switch, switch_plan = min(
-                    ((self._plan_cost(own, refs, mem, lim, plan, best[1]), plan)
-                     for plan in switch_plans), key=lambda cp: cp[0])
-                if switch < p.regime_hysteresis * stay:
-                    mem.astern = not mem.astern
-                    mem.switched_at = mem.steps
-                    first = np.full(nc, switch_plan[0])
-                    best = (first, best[1], self._rollout(own, first, best[1], p.n_p), best[3])
+                switch_plans = brakings(mem.n_cmd, lim, trim, lim.n_min, p.n_p, p.t_c_s)
+            stay = min(self._plan_cost(ctx, plan, best[1]) for plan in stay_plans)
+            switch, switch_plan = min(
+                ((self._plan_cost(ctx, plan, best[1]), plan) for plan in switch_plans),
+                key=lambda cp: cp[0])
+            if switch < p.regime_hysteresis * stay:
+                mem.astern = not mem.astern
+                mem.switched_at = mem.steps
+                first = np.full(nc, switch_plan[0])
+                best = (first, best[1], self._rollout(own, first, best[1], p.n_p), best[3])
         info["astern"] = 1.0 if mem.astern else 0.0
         n_best, d_best, roll_best, cost = best
         info["cost"] = cost
         return float(n_best[0]), float(d_best[0]), roll_best, info
 
-    def _in_regime(self, own: OwnShip, refs: tuple[NDArray[np.float64], NDArray[np.float64]],
-                   mem: _Memory, lim: Limits, n: NDArray[np.float64], d: NDArray[np.float64],
-                   roll: _Rollout, info: dict[str, float]
+    def _in_regime(self, ctx: StepContext, n: NDArray[np.float64], d: NDArray[np.float64],
+                   roll: _Rollout
                    ) -> tuple[tuple[NDArray[np.float64], NDArray[np.float64], _Rollout, float],
                               NDArray[np.float64]]:
         """The step inside the current regime, and the propeller plan it stands for."""
         p = self.params
         nc = p.n_c
+        mem, lim = ctx.mem, ctx.lim
         lo, hi = lim.n_rate_box(mem.n_cmd)
-        bounds = self._bounds(float(n[0]), float(d[0]), lim, nc)
+        box = bounds(float(n[0]), float(d[0]), lim, nc)
         if mem.astern:
             if lo > 0.0:  # still crossing the dead zone downwards: keep descending
-                plan = self._ramp_plan(mem, lim, True, refs[1])
-                return self._ramp_step(own, refs, mem, lim, plan, d, info), plan
+                plan = ramp_plan(mem.n_cmd, lim, True, self._trim(ctx), p.n_p)
+                return self._ramp_step(ctx, plan, d), plan
             lb_n, ub_n = np.full(nc, lim.n_min), np.zeros(nc)
             lb_n[0], ub_n[0] = lo, min(hi, 0.0)
-            bounds = replace(bounds, lb_n=lb_n, ub_n=ub_n)
+            box = replace(box, lb_n=lb_n, ub_n=ub_n)
             if float(n[0]) > ASTERN_SEED_FRACTION * lim.n_min:
                 # Astern thrust grows as n², so near n = 0 the rollout barely feels n (the
                 # trap of D11 mirrored): linearise from the astern edge of the box instead.
                 n = np.full(nc, lo)
         elif hi < lim.n_floor:  # crossing the dead zone upwards: keep climbing
-            plan = self._ramp_plan(mem, lim, False, refs[1])
-            return self._ramp_step(own, refs, mem, lim, plan, d, info), plan
-        best = self._sqp(own, refs, mem, lim, n, d, roll, bounds, info)
+            plan = ramp_plan(mem.n_cmd, lim, False, self._trim(ctx), p.n_p)
+            return self._ramp_step(ctx, plan, d), plan
+        best = self._sqp(ctx, n, d, roll, box)
         return best, best[0]
 
-    def _brakings(self, mem: _Memory, lim: Limits, u_h: NDArray[np.float64],
-                  level: float) -> list[NDArray[np.float64]]:
-        """Braking plans (D20): from the last command to ``level`` astern at full rate, held
-        there for each of ASTERN_HOLDS_S or for the whole look-ahead, then back up at full
-        rate to the trim n. A ship that must shed speed in a turn brakes for seconds, not
-        for the whole look-ahead, so each regime is judged by its best plan.
-        """
-        ramp = self._ramp(lim)
-        steps = ramp.size
-        down = np.maximum(level, mem.n_cmd - ramp)
-        trim = self._trim(lim, u_h)
-        plans = [down]
-        for hold in ASTERN_HOLDS_S:
-            k = max(1, round(hold / self.params.t_c_s))
-            if k < steps:
-                back = np.minimum(trim, down[k - 1] + ramp[: steps - k])
-                plans.append(np.concatenate([down[:k], back]))
-        return plans
-
-    def _ramp(self, lim: Limits) -> NDArray[np.float64]:
-        """Δn of a full-rate ramp after 1, 2, ... steps of the look-ahead."""
-        return np.arange(1, BRANCH_LOOKAHEAD * self.params.n_p + 1) * lim.dn_max
-
-    def _trim(self, lim: Limits, u_h: NDArray[np.float64]) -> float:
+    def _trim(self, ctx: StepContext) -> float:
         """The ahead rev/s that holds u_h at the horizon's end (at least the floor)."""
-        return max(lim.n_floor, min(lim.n_max, self._steady.propeller_for(float(u_h[-1]))))
+        lim = ctx.lim
+        return max(lim.n_floor, min(lim.n_max, self._steady.propeller_for(float(ctx.u_h[-1]))))
 
-    def _ramp_plan(self, mem: _Memory, lim: Limits, astern: bool,
-                   u_h: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Full-rate propeller plan into a regime: down to n_min, or up to the trim n."""
-        if astern:
-            return np.maximum(lim.n_min, mem.n_cmd - self._ramp(lim))
-        return np.minimum(self._trim(lim, u_h), mem.n_cmd + self._ramp(lim))
-
-    def _ramp_step(self, own: OwnShip, refs: tuple[NDArray[np.float64], NDArray[np.float64]],
-                   mem: _Memory, lim: Limits, plan: NDArray[np.float64],
-                   d: NDArray[np.float64], info: dict[str, float]
+    def _ramp_step(self, ctx: StepContext, plan: NDArray[np.float64], d: NDArray[np.float64]
                    ) -> tuple[NDArray[np.float64], NDArray[np.float64], _Rollout, float]:
         """One step along a ramp; the rudder still gets its QP (n held on the ramp)."""
         p = self.params
         nc = p.n_c
         first = np.full(nc, plan[0])
-        roll = self._rollout(own, plan[: p.n_p], d, p.n_p)
-        b = self._bounds(float(first[0]), float(d[0]), lim, nc)
+        roll = self._rollout(ctx.own, plan[: p.n_p], d, p.n_p)
+        b = bounds(float(first[0]), float(d[0]), ctx.lim, nc)
         b = replace(b, lb_n=first.copy(), ub_n=first.copy())
-        _, d_out, roll_out, cost = self._sqp(own, refs, mem, lim, first, d, roll, b, info)
+        _, d_out, roll_out, cost = self._sqp(ctx, first, d, roll, b)
         return first, d_out, roll_out, cost
 
-    def _plan_full(self, plan: NDArray[np.float64]) -> NDArray[np.float64]:
-        """A propeller plan over the whole look-ahead (its last value held)."""
-        k = BRANCH_LOOKAHEAD * self.params.n_p
-        return np.concatenate([plan, np.full(max(0, k - plan.size), plan[-1])])
-
-    def _plan_errors(self, own: OwnShip, refs: tuple[NDArray[np.float64], NDArray[np.float64]],
-                     mem: _Memory, plan: NDArray[np.float64], d: NDArray[np.float64]
+    def _plan_errors(self, ctx: StepContext, plan: NDArray[np.float64], d: NDArray[np.float64]
                      ) -> NDArray[np.float64]:
         """A plan's normalised speed errors over the look-ahead (u_h held at its end)."""
         p = self.params
         k = BRANCH_LOOKAHEAD
-        full = self._plan_full(plan)
+        full = plan_full(plan, p.n_p)
         # Coarse steps of k·T_c (the decision is slow; RK4 substeps keep them stable).
-        roll = self._rollout(own, full[k - 1::k], d, p.n_p, step_s=k * p.t_c_s)
-        u_h_fine = np.concatenate([refs[1], np.full(k * p.n_p - refs[1].size, refs[1][-1])])
-        return (roll.u[1:] + p.h_u * mem.e_pu - u_h_fine[k - 1::k]) / self.vessel.service_speed_mps
+        roll = self._rollout(ctx.own, full[k - 1::k], d, p.n_p, step_s=k * p.t_c_s)
+        u_h = ctx.u_h
+        u_h_fine = np.concatenate([u_h, np.full(k * p.n_p - u_h.size, u_h[-1])])
+        return ((roll.u[1:] + p.h_u * ctx.mem.e_pu - u_h_fine[k - 1::k])
+                / self.vessel.service_speed_mps)
 
-    def _plan_cost(self, own: OwnShip, refs: tuple[NDArray[np.float64], NDArray[np.float64]],
-                   mem: _Memory, lim: Limits, plan: NDArray[np.float64],
-                   d: NDArray[np.float64]) -> float:
+    def _plan_cost(self, ctx: StepContext, plan: NDArray[np.float64], d: NDArray[np.float64]
+                   ) -> float:
         """A propeller plan's speed cost over BRANCH_LOOKAHEAD × N_P (u_h held at its end).
 
         Going astern or not is a slow decision: its effect on a ship's speed plays out over
         tens of seconds, past the QP's horizon. Plans pay for their propeller travel too.
         """
         p = self.params
-        full = self._plan_full(plan)
-        e_u = self._plan_errors(own, refs, mem, plan, d)
-        travel = float(np.sum(np.abs(np.diff(full, prepend=mem.n_cmd)))) / lim.n_max
-        return (p.q1 * float(e_u @ e_u) + p.r1 * (plan[0] / lim.n_max) ** 2
+        full = plan_full(plan, p.n_p)
+        e_u = self._plan_errors(ctx, plan, d)
+        travel = float(np.sum(np.abs(np.diff(full, prepend=ctx.mem.n_cmd)))) / ctx.lim.n_max
+        return (p.q1 * float(e_u @ e_u) + p.r1 * (plan[0] / ctx.lim.n_max) ** 2
                 + p.regime_travel_weight * travel)
 
-    def _sqp(self, own: OwnShip, refs: tuple[NDArray[np.float64], NDArray[np.float64]],
-             mem: _Memory, lim: Limits, n: NDArray[np.float64], d: NDArray[np.float64],
-             roll: _Rollout, bounds: _Bounds, info: dict[str, float]
+    def _sqp(self, ctx: StepContext, n: NDArray[np.float64], d: NDArray[np.float64],
+             roll: _Rollout, box: Bounds
              ) -> tuple[NDArray[np.float64], NDArray[np.float64], _Rollout, float]:
         """Linearise the rollout, solve, and re-linearise while the true cost improves.
 
@@ -653,20 +579,20 @@ class Bompc:
         call) and one trial rollout of the command actually to be applied.
         """
         p = self.params
-        psi_h, u_h = refs
-        n = np.clip(n, bounds.lb_n, bounds.ub_n)
+        own, mem = ctx.own, ctx.mem
+        n = np.clip(n, box.lb_n, box.ub_n)
         if not np.array_equal(n, np.full(n.size, mem.n_cmd)):
             roll = self._rollout(own, n, d, p.n_p)
-        e_u, e_psi = self._errors(roll, psi_h, u_h, mem, n)
-        cost = self._cost(e_u, e_psi, n, d, lim)
+        e_u, e_psi = self._errors(ctx, roll, n)
+        cost = self._cost(ctx, e_u, e_psi, n, d)
         for it in range(p.sqp_iters_max):
             _, s_un, s_pn, s_ud, s_pd = self._sensitivities(own, n, d, p.n_p)
-            n_new, d_new, lin_cost = self._qp(e_u, e_psi, n, d, s_un, s_pn, s_ud, s_pd,
-                                              bounds, lim, info)
+            n_new, d_new, lin_cost = self._qp(ctx, e_u, e_psi, n, d, s_un, s_pn, s_ud, s_pd,
+                                              box)
             trial = self._rollout(own, n_new, d_new, p.n_p)
-            e_u_t, e_psi_t = self._errors(trial, psi_h, u_h, mem, n_new)
-            cost_t = self._cost(e_u_t, e_psi_t, n_new, d_new, lim)
-            info["sqp_iters"] += 1.0
+            e_u_t, e_psi_t = self._errors(ctx, trial, n_new)
+            cost_t = self._cost(ctx, e_u_t, e_psi_t, n_new, d_new)
+            ctx.info["sqp_iters"] += 1.0
             if it > 0 and cost_t >= cost:
                 break  # re-linearising no longer improves the true cost: keep the last
             n, d, roll, e_u, e_psi, cost = n_new, d_new, trial, e_u_t, e_psi_t, cost_t
@@ -674,51 +600,16 @@ class Bompc:
                 break  # the linearisation predicted the true cost: converged
         return n, d, roll, cost
 
-    def _cost(self, e_u: NDArray[np.float64], e_psi: NDArray[np.float64],
-              n_moves: NDArray[np.float64], d_moves: NDArray[np.float64], lim: Limits) -> float:
-        """Eq. 10 + Eq. 17 (+ the optional move terms): the true cost of a rollout."""
-        p = self.params
-        mem = self._mem
-        assert mem is not None
-        dn = np.diff(n_moves, prepend=mem.n_cmd) / lim.n_max
-        dd = np.diff(d_moves, prepend=mem.d_cmd) / lim.d_max
-        return (p.q1 * float(e_u @ e_u) + p.r1 * float(np.sum((n_moves / lim.n_max) ** 2))
-                + p.q2 * float(e_psi @ e_psi)
-                + p.r2 * float(np.sum(((d_moves - mem.d_trim) / lim.d_max) ** 2))
-                + self._r1_move() * float(dn @ dn) + p.r2_move * float(dd @ dd)
-                + p.r1_travel * float(np.sum(np.abs(dn))) + p.r2_travel * float(np.sum(np.abs(dd))))
+    def _cost(self, ctx: StepContext, e_u: NDArray[np.float64], e_psi: NDArray[np.float64],
+              n_moves: NDArray[np.float64], d_moves: NDArray[np.float64]) -> float:
+        """The true cost of a rollout (mpc.bompc_cost.true_cost)."""
+        mem = ctx.mem
+        return true_cost(self.params, ctx.lim, e_u, e_psi, n_moves, d_moves, mem.n_cmd,
+                         mem.d_cmd, mem.d_trim, self._r1_move(mem))
 
-    def _r1_move(self) -> float:
-        """r1_move in force: scaled down in ASTERN (ASTERN_MOVE_SCALE)."""
-        mem = self._mem
-        return self.params.r1_move * (ASTERN_MOVE_SCALE if mem is not None and mem.astern else 1.0)
-
-    def _move_terms(self, nc: int, prev: float, weight: float, scale: float
-                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """P and c of weight·|Δz/scale|², Δz_0 = z_0 − prev, Δz_i = z_i − z_{i−1}."""
-        d = np.eye(nc) - np.eye(nc, k=-1)
-        w = weight / scale**2
-        e1 = np.zeros(nc)
-        e1[0] = prev
-        return 2.0 * w * d.T @ d, -2.0 * w * d.T @ e1
-
-    def _bounds(self, n_prev: float, d_prev: float, lim: Limits, nc: int) -> _Bounds:
-        """Box for the first move; with N_C > 1, the rate limits between moves as G z ≤ h."""
-        n_lo, n_hi = lim.n_box(n_prev)
-        d_lo, d_hi = lim.d_box(d_prev)
-        lb_n = np.full(nc, lim.n_min)
-        ub_n = np.full(nc, lim.n_max)
-        lb_d = np.full(nc, -lim.d_max)
-        ub_d = np.full(nc, lim.d_max)
-        lb_n[0], ub_n[0], lb_d[0], ub_d[0] = n_lo, n_hi, d_lo, d_hi
-        rate_g = None
-        if nc > 1:
-            diff = np.zeros((nc - 1, nc))
-            diff[np.arange(nc - 1), np.arange(1, nc)] = 1.0
-            diff[np.arange(nc - 1), np.arange(nc - 1)] = -1.0
-            rate_g = np.vstack([diff, -diff])
-        return _Bounds(lb_n, ub_n, lb_d, ub_d, rate_g,
-                       np.full(2 * (nc - 1), lim.dn_max), np.full(2 * (nc - 1), lim.dd_max))
+    def _r1_move(self, mem: _Memory) -> float:
+        """r1_move in force (scaled down in ASTERN)."""
+        return r1_move_in_force(self.params.r1_move, mem.astern)
 
     def _sensitivities(self, own: OwnShip, n_moves: NDArray[np.float64],
                        d_moves: NDArray[np.float64], steps: int
@@ -741,22 +632,23 @@ class Bompc:
         s_ud = np.zeros((steps + 1, nc))
         s_un[:steps] = sens[:nc, 1:, 0].T
         s_ud[:steps] = sens[nc:, 1:, 0].T
-        s_un[steps, nc - 1] = self._terminal_scale() * self._steady.slope(float(n_moves[-1]))
+        s_un[steps, nc - 1] = terminal_scale(self.params) * self._steady.slope(float(n_moves[-1]))
         s_pn = sens[:nc, 1:, 2].T.copy()
         s_pd = sens[nc:, 1:, 2].T.copy()
         return roll, s_un, s_pn, s_ud, s_pd
 
-    def _qp(self, e_u: NDArray[np.float64], e_psi: NDArray[np.float64],
+    def _qp(self, ctx: StepContext, e_u: NDArray[np.float64], e_psi: NDArray[np.float64],
             n: NDArray[np.float64], d: NDArray[np.float64], s_un: NDArray[np.float64],
             s_pn: NDArray[np.float64], s_ud: NDArray[np.float64], s_pd: NDArray[np.float64],
-            b: _Bounds, lim: Limits, info: dict[str, float]
-            ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+            b: Bounds) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
         """Build and solve the QP(s) of one pass; return the moves and their linear cost.
 
         With e(z') = e + S (z' - z), the cost q|e(z')|² + r|z'/scale|² is the QP
         ½ z'ᵀ P z' + cᵀ z' with P = 2(q SᵀS + r/scale² I), c = 2 q Sᵀ(e - S z).
         """
         p = self.params
+        lim, mem = ctx.lim, ctx.mem
+        solve = self._qp_solve(ctx.info)
         us = self.vessel.service_speed_mps
         nc = n.size
         if p.coupling == "joint":
@@ -768,9 +660,9 @@ class Bompc:
                                   np.full(nc, p.r2 / lim.d_max**2)])
             big_p = 2.0 * (s.T @ (w_e[:, None] * s) + np.diag(w_z))
             big_c = 2.0 * s.T @ (w_e * (e - s @ z))
-            big_c[nc:] -= 2.0 * (p.r2 / lim.d_max**2) * self._mem.d_trim
-            mp_n, mc_n = self._move_terms(nc, float(self._mem.n_cmd), self._r1_move(), lim.n_max)
-            mp_d, mc_d = self._move_terms(nc, float(self._mem.d_cmd), p.r2_move, lim.d_max)
+            big_c[nc:] -= 2.0 * (p.r2 / lim.d_max**2) * mem.d_trim
+            mp_n, mc_n = move_terms(nc, float(mem.n_cmd), self._r1_move(mem), lim.n_max)
+            mp_d, mc_d = move_terms(nc, float(mem.d_cmd), p.r2_move, lim.d_max)
             big_p[:nc, :nc] += mp_n
             big_p[nc:, nc:] += mp_d
             big_c[:nc] += mc_n
@@ -780,127 +672,42 @@ class Bompc:
                 zero = np.zeros_like(b.rate_g)
                 g = np.block([[b.rate_g, zero], [zero, b.rate_g]])
                 h = np.concatenate([b.rate_h_n, b.rate_h_d])
-            z_new = self._solve_travel(
+            z_new = solve_travel(
                 big_p, big_c, np.concatenate([b.lb_n, b.lb_d]), np.concatenate([b.ub_n, b.ub_d]),
-                g, h, [(float(self._mem.n_cmd), lim.dn_max, p.r1_travel / lim.n_max),
-                       (float(self._mem.d_cmd), lim.dd_max, p.r2_travel / lim.d_max)], info)
+                g, h, [(float(mem.n_cmd), lim.dn_max, p.r1_travel / lim.n_max),
+                       (float(mem.d_cmd), lim.dd_max, p.r2_travel / lim.d_max)], solve)
             n_new, d_new = z_new[:nc], z_new[nc:]
         else:
             # Eq. 10-11: speed QP over n with δ held (the surge sensitivity to n only).
             s_n = s_un / us
-            mp, mc = self._move_terms(nc, float(self._mem.n_cmd), self._r1_move(), lim.n_max)
+            mp, mc = move_terms(nc, float(mem.n_cmd), self._r1_move(mem), lim.n_max)
             big_p = 2.0 * (p.q1 * s_n.T @ s_n + (p.r1 / lim.n_max**2) * np.eye(nc)) + mp
             big_c = 2.0 * p.q1 * s_n.T @ (e_u - s_n @ n) + mc
-            n_new = self._solve_travel(
+            n_new = solve_travel(
                 big_p, big_c, b.lb_n, b.ub_n, b.rate_g, b.rate_h_n,
-                [(float(self._mem.n_cmd), lim.dn_max, p.r1_travel / lim.n_max)], info)
+                [(float(mem.n_cmd), lim.dn_max, p.r1_travel / lim.n_max)], solve)
             # Eq. 17-18: heading QP over δ with n held (the heading sensitivity to δ only).
-            mp, mc = self._move_terms(nc, float(self._mem.d_cmd), p.r2_move, lim.d_max)
+            mp, mc = move_terms(nc, float(mem.d_cmd), p.r2_move, lim.d_max)
             big_p = 2.0 * (p.q2 * s_pd.T @ s_pd + (p.r2 / lim.d_max**2) * np.eye(nc)) + mp
             big_c = (2.0 * p.q2 * s_pd.T @ (e_psi - s_pd @ d) + mc
-                     - 2.0 * (p.r2 / lim.d_max**2) * self._mem.d_trim)
-            d_new = self._solve_travel(
+                     - 2.0 * (p.r2 / lim.d_max**2) * mem.d_trim)
+            d_new = solve_travel(
                 big_p, big_c, b.lb_d, b.ub_d, b.rate_g, b.rate_h_d,
-                [(float(self._mem.d_cmd), lim.dd_max, p.r2_travel / lim.d_max)], info)
+                [(float(mem.d_cmd), lim.dd_max, p.r2_travel / lim.d_max)], solve)
         lin_e_u = e_u + s_un @ (n_new - n) / us + s_ud @ (d_new - d) / us
         lin_e_psi = e_psi + s_pn @ (n_new - n) + s_pd @ (d_new - d)
-        return n_new, d_new, self._cost(lin_e_u, lin_e_psi, n_new, d_new, lim)
+        return n_new, d_new, self._cost(ctx, lin_e_u, lin_e_psi, n_new, d_new)
 
-    def _solve_travel(self, big_p: NDArray[np.float64], big_c: NDArray[np.float64],
-                      lb: NDArray[np.float64], ub: NDArray[np.float64],
-                      g: NDArray[np.float64] | None, h: NDArray[np.float64] | None,
-                      blocks: list[tuple[float, float, float]], info: dict[str, float]
-                      ) -> NDArray[np.float64]:
-        """min ½zᵀPz + cᵀz + Σ_blocks λ Σ|Δz_i| over the box and rates, as a QP (D22).
+    def _qp_solve(self, info: dict[str, float]) -> QpSolve:
+        """min ½zᵀPz + cᵀz s.t. lb ≤ z ≤ ub (and G z ≤ h) by the configured backend, timed."""
+        solver = self.params.solver
 
-        z is one block of N_C moves per actuator, each block with (prev, rate, λ). The
-        travel term is split into up and down moves, Δz = a − b with a, b ≥ 0, so that
-        z = prev + T(a − b) (T: lower-triangular ones) and λ Σ(a + b) is linear. A first
-        move's box is a box on (a_0, b_0); later moves' rates are boxes on (a_i, b_i) and
-        their ±limits rows G w ≤ h. At the optimum a_i b_i = 0. With every λ = 0 this is
-        the plain QP (the rate rows g, h are then used as given).
-        """
-        if all(lam <= 0.0 for _, _, lam in blocks):
-            return self._solve_qp(big_p, big_c, lb, ub, g, h, info)
-        nb = len(blocks)
-        nc = lb.size // nb
-        tri = np.tril(np.ones((nc, nc)))
-        m = np.zeros((nb * nc, 2 * nb * nc))
-        prev_z = np.empty(nb * nc)
-        w_lb = np.zeros(2 * nb * nc)
-        w_ub = np.empty(2 * nb * nc)
-        lam_w = np.empty(2 * nb * nc)
-        for i, (prev, rate, lam) in enumerate(blocks):
-            rz, rw = slice(i * nc, (i + 1) * nc), 2 * i * nc
-            m[rz, rw:rw + nc], m[rz, rw + nc:rw + 2 * nc] = tri, -tri
-            prev_z[rz] = prev
-            w_ub[rw:rw + 2 * nc] = rate
-            lam_w[rw:rw + 2 * nc] = max(lam, 0.0)
-            lo, hi = lb[i * nc], ub[i * nc]
-            w_lb[rw], w_ub[rw] = max(0.0, lo - prev), max(0.0, hi - prev)
-            w_lb[rw + nc], w_ub[rw + nc] = max(0.0, prev - hi), max(0.0, prev - lo)
-        p_w = m.T @ big_p @ m
-        p_w += (1e-9 * float(np.max(np.diag(p_w))) + 1e-12) * np.eye(p_w.shape[0])
-        c_w = m.T @ (big_p @ prev_z + big_c) + lam_w
-        g_w = h_w = None
-        if nc > 1:
-            later = np.array([i * nc + j for i in range(nb) for j in range(1, nc)])
-            g_w = np.vstack([m[later], -m[later]])
-            h_w = np.concatenate([ub[later] - prev_z[later], prev_z[later] - lb[later]])
-        w = self._solve_qp(p_w, c_w, w_lb, w_ub, g_w, h_w, info)
-        return prev_z + m @ w
-
-    def _solve_qp(self, big_p: NDArray[np.float64], big_c: NDArray[np.float64],
+        def solve(big_p: NDArray[np.float64], big_c: NDArray[np.float64],
                   lb: NDArray[np.float64], ub: NDArray[np.float64],
-                  g: NDArray[np.float64] | None, h: NDArray[np.float64] | None,
-                  info: dict[str, float]) -> NDArray[np.float64]:
-        """min ½zᵀPz + cᵀz s.t. lb ≤ z ≤ ub (and G z ≤ h) through qpsolvers."""
-        t0 = time.perf_counter()
-        sol = solve_box_qp(big_p, big_c, lb, ub, g, h, self.params.solver)
-        info["qp_ms"] += (time.perf_counter() - t0) * 1e3
-        return sol
-
-
-@dataclass(frozen=True, slots=True)
-class _Bounds:
-    lb_n: NDArray[np.float64]
-    ub_n: NDArray[np.float64]
-    lb_d: NDArray[np.float64]
-    ub_d: NDArray[np.float64]
-    rate_g: NDArray[np.float64] | None
-    rate_h_n: NDArray[np.float64]
-    rate_h_d: NDArray[np.float64]
-
-
-# Backends that take sparse matrices natively: give them G z ≤ h in CSC form, built here,
-# rather than lb/ub, which qpsolvers would convert to sparse rows on every call (measured:
-# clarabel 0.88 ms with lb/ub against 0.16 ms with CSC G). Dense backends take lb/ub as is.
-_SPARSE_BACKENDS = frozenset({"clarabel", "osqp", "scs", "ecos", "cvxopt", "highs", "qpalm",
-                              "gurobi", "mosek", "piqp_sparse"})
-
-
-def solve_box_qp(big_p: NDArray[np.float64], big_c: NDArray[np.float64],
-                 lb: NDArray[np.float64], ub: NDArray[np.float64],
-                 g: NDArray[np.float64] | None, h: NDArray[np.float64] | None,
-                 solver: str) -> NDArray[np.float64]:
-    """Solve a small box-constrained QP with the named qpsolvers backend; raise if it fails."""
-    import qpsolvers
-    import scipy.sparse as sp
-
-    if g is None or h is None or h.size == 0:
-        g = h = None
-    try:
-        if solver in _SPARSE_BACKENDS:
-            k = lb.size
-            rows = [np.eye(k), -np.eye(k)] + ([g] if g is not None else [])
-            rhs = [ub, -lb] + ([h] if h is not None else [])
-            sol = qpsolvers.solve_qp(sp.csc_matrix(big_p), big_c,
-                                     G=sp.csc_matrix(np.vstack(rows)),
-                                     h=np.concatenate(rhs), solver=solver)
-        else:
-            sol = qpsolvers.solve_qp(big_p, big_c, G=g, h=h, lb=lb, ub=ub, solver=solver)
-    except (qpsolvers.QPError, ValueError) as exc:
-        raise ArithmeticError(f"QP solver {solver} failed: {exc}") from exc
-    if sol is None or not np.all(np.isfinite(sol)):
-        raise ArithmeticError(f"QP solver {solver} found no solution")
-    return np.asarray(sol, dtype=float)
+                  g: NDArray[np.float64] | None, h: NDArray[np.float64] | None
+                  ) -> NDArray[np.float64]:
+            t0 = time.perf_counter()
+            sol = solve_box_qp(big_p, big_c, lb, ub, g, h, solver)
+            info["qp_ms"] += (time.perf_counter() - t0) * 1e3
+            return sol
+        return solve

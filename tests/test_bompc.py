@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mpc.bompc import Bompc, BompcParams
+from mpc.bompc_qp import solve_travel
 from mpc.guidance import Zone
 from mpc.types import OwnShip, StepStatus, TargetTrack
 from mpc.vessel import load_vessel
@@ -102,7 +103,7 @@ def test_property_travel_qp_is_optimal_and_feasible(nb: int, nc: int, seed: int,
         g = np.kron(np.eye(nb), one)
         h = np.concatenate([np.full(2 * (nc - 1), rt) for _, rt, _ in blocks])
     ctrl = Bompc(VESSEL, ZONE)
-    z = ctrl._solve_travel(p, c, lb, ub, g, h, blocks, {"qp_ms": 0.0})
+    z = solve_travel(p, c, lb, ub, g, h, blocks, ctrl._qp_solve({"qp_ms": 0.0}))
     assert np.all(z >= lb - 1e-6) and np.all(z <= ub + 1e-6)
     for i, (_, rt, _) in enumerate(blocks):
         assert np.all(np.abs(np.diff(z[i * nc:(i + 1) * nc])) <= rt + 1e-6)
