@@ -220,6 +220,7 @@ class Bompc:
         self._steady = SteadySurge.of(vessel)
         self._mem: _Memory | None = None
         self._pred: Predictor | None = None
+        self._predictor()  # compile (or load) the prediction now, not in the first step
         self._horizons: dict[tuple[int, float, int, int, float], Horizon] = {}
         self.last_error = ""
         """Why the last held step failed (empty when it did not)."""

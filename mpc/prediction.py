@@ -316,6 +316,14 @@ class Predictor:
         self._kx = np.ascontiguousarray(tab.kx_arr, dtype=float)
         self._ky = np.ascontiguousarray(tab.ky_arr, dtype=float)
         self._kn = np.ascontiguousarray(tab.kn_arr, dtype=float)
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Compile (or load from numba's cache) both rollouts now, not in the first step."""
+        hz = Horizon.uniform(1, 0.1, 1)
+        s0 = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+        one = np.ones(1)
+        self.roll_sens(s0, 0.0, 0.0, one, 0.0 * one, hz, np.zeros(5))
 
     def roll(self, s0: NDArray[np.float64], n0: float, d0: float, n_moves: NDArray[np.float64],
              d_moves: NDArray[np.float64], hz: Horizon, bias: NDArray[np.float64]
