@@ -423,7 +423,7 @@ def _check_paths(cfg: Config, problems: list[str]) -> None:
 
 def _check_links(cfg: Config, problems: list[str]) -> None:
     """Every device URL and ground-station endpoint is one its transport can open."""
-    from autopilot.gcs_transport import LinkEndpoint
+    from autopilot.gcs.transport import LinkEndpoint
     from drivers.transport import parse_url
 
     urls = {"gnss.bow.url": cfg.gnss.bow.url, "gnss.stern.url": cfg.gnss.stern.url,

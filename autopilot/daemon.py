@@ -24,7 +24,7 @@ from typing import Any
 
 from autopilot import eventlog
 from autopilot.config import Config, ConfigError, load_config, param_defaults
-from autopilot.gcs import GcsLink
+from autopilot.gcs.link import GcsLink
 from autopilot.params import ParamStore, atomic_write
 from autopilot.vehicle import VehicleCore
 from drivers.gnss import GnssDecoder

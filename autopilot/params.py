@@ -2,7 +2,7 @@
 
 The table `PARAMS` is the only place a tunable is declared: name (at most 16 characters, the
 MAVLink param_id limit), type, unit, range, default and description. The same table is served
-over MAVLink (autopilot/gcs_params.py), shown by `autopilot params` (`format_table`), and
+over MAVLink (autopilot/gcs/params.py), shown by `autopilot params` (`format_table`), and
 persisted as JSON next to the config. The set of names and their order never change while the
 daemon runs, so a parameter's index is stable once a ground station has read the list.
 """
@@ -136,7 +136,7 @@ PARAMS: tuple[ParamSpec, ...] = (
     _f("FS_GCS_TMO", "s", 1.0, 600.0, 10.0, "no ground-station heartbeat for this raises GCS"),
     _i("FS_GCS_ACT", "", 0, 1, 1, "GCS failsafe action: 0 none, 1 HOLD"),
     _i("FS_RESUME", "", 0, 1, 0, "1: resume FOLLOW once the failsafe that stopped it clears"),
-    # Telemetry stream rates (autopilot/gcs_streams.py); SET_MESSAGE_INTERVAL overrides per link.
+    # Telemetry stream rates (autopilot/gcs/streams.py); SET_MESSAGE_INTERVAL overrides per link.
     _sr("SYS_STATUS", "SYS_STATUS", 1.0),
     _sr("GPS_RAW", "GPS_RAW_INT (bow receiver)", 1.0),
     _sr("GPS2_RAW", "GPS2_RAW (stern receiver)", 1.0),

@@ -12,10 +12,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
-from autopilot import gcs_vehicle as gv
 from autopilot.config import Config
 from autopilot.eventlog import get_logger
 from autopilot.failsafes import Action, FailsafeMonitor, Health, Settings
+from autopilot.gcs import vehicle as gv
 from autopilot.modes import (
     STOP,
     Command,
@@ -70,7 +70,7 @@ class StepReport:
 
 
 class VehicleCore:
-    """Modes, arming, failsafes and the control step (implements gcs_vehicle.Vehicle)."""
+    """Modes, arming, failsafes and the control step (implements gcs.vehicle.Vehicle)."""
 
     def __init__(self, cfg: Config, vessel: Vessel, params: ParamStore,
                  announce: Announce | None = None,
@@ -212,7 +212,7 @@ class VehicleCore:
         """A FEEDBACK frame from the STM32 board."""
         self.feedback.put(fb, fb.t)
 
-    # ---- gcs_vehicle.Vehicle -------------------------------------------------------------------
+    # ---- gcs.vehicle.Vehicle -------------------------------------------------------------------
     @property
     def system_id(self) -> int:
         """MAVLink system id."""

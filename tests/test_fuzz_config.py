@@ -28,7 +28,7 @@ from hypothesis import strategies as st
 
 from autopilot.config import Config, ConfigError, load_config, parse_config
 from autopilot.daemon import param_defaults
-from autopilot.gcs_transport import LinkEndpoint
+from autopilot.gcs.transport import LinkEndpoint
 from autopilot.params import PARAMS, ParamStore
 from mpc.vessel import list_vessels
 from tests.conftest import REPO

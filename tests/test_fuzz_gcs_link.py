@@ -24,11 +24,11 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from autopilot.gcs_fake import FakeVehicle
-from autopilot.gcs_vehicle import MODE_HOLD, TargetReport
+from autopilot.gcs.vehicle import MODE_HOLD, TargetReport
 from autopilot.params import PARAMS
 from drivers.mavlink_target import observation_from_report
 from drivers.messages import TargetObservation
+from tests.gcs_fake import FakeVehicle
 from tests.test_fuzz_support import budget
 from tests.test_gcs_support import GcsClient, LinkThread, mavlink, read_tlog
 

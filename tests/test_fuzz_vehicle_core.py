@@ -24,10 +24,10 @@ from hypothesis import event, given
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import development as mavlink
 
-from autopilot import gcs_streams
 from autopilot.config import parse_config
-from autopilot.gcs import target_report
-from autopilot.gcs_vehicle import TargetReport
+from autopilot.gcs import streams as gcs_streams
+from autopilot.gcs.link import target_report
+from autopilot.gcs.vehicle import TargetReport
 from autopilot.modes import ModeNumber
 from autopilot.params import PARAMS, ParamStore
 from autopilot.vehicle import VehicleCore

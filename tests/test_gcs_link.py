@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from autopilot.gcs_fake import FakeVehicle
-from autopilot.gcs_vehicle import MODE_FOLLOW, MODE_HOLD
+from autopilot.gcs.vehicle import MODE_FOLLOW, MODE_HOLD
 from autopilot.params import ParamStore
+from tests.gcs_fake import FakeVehicle
 from tests.test_gcs_support import GcsClient, LinkThread, free_udp_port, mavlink, read_tlog
 
 
@@ -494,7 +494,7 @@ def test_vehicle_announcements_go_to_every_gcs(server: LinkThread) -> None:
 
 def test_fake_vehicle_satisfies_the_protocol() -> None:
     """FakeVehicle is a Vehicle (runtime-checkable protocol)."""
-    from autopilot.gcs_vehicle import Vehicle
+    from autopilot.gcs.vehicle import Vehicle
 
     assert isinstance(FakeVehicle(), Vehicle)
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from structlog.testing import capture_logs
 
-from autopilot.signing import (
+from autopilot.gcs.signing import (
     TICKS_PER_S,
     Signing,
     SigningKeyError,

@@ -22,9 +22,9 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil
 
-from autopilot.gcs import GcsLink
-from autopilot.gcs_fake import FakeVehicle
+from autopilot.gcs.link import GcsLink
 from autopilot.params import ParamStore
+from tests.gcs_fake import FakeVehicle
 
 T = TypeVar("T")
 mavlink = mavutil.mavlink

@@ -9,15 +9,15 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import development as mavlink
 
-from autopilot import gcs_streams as streams
-from autopilot.gcs import FollowFilter, GcsLink, ftp_nak, target_report
-from autopilot.gcs_fake import FakeVehicle, scene
-from autopilot.gcs_params import ParamProtocol
-from autopilot.gcs_transport import EndpointError, LinkEndpoint
-from autopilot.gcs_vehicle import Telemetry
+from autopilot.gcs import streams
+from autopilot.gcs.link import FollowFilter, GcsLink, ftp_nak, target_report
+from autopilot.gcs.params import ParamProtocol
+from autopilot.gcs.signing import Signing
+from autopilot.gcs.tlog import TlogWriter, packet_msg_id
+from autopilot.gcs.transport import EndpointError, LinkEndpoint
+from autopilot.gcs.vehicle import Telemetry
 from autopilot.params import ParamStore
-from autopilot.signing import Signing
-from autopilot.tlog import TlogWriter, packet_msg_id
+from tests.gcs_fake import FakeVehicle, scene
 
 
 def _codec(sysid: int = 255) -> mavlink.MAVLink:

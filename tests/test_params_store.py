@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from autopilot.gcs_params import decode_value, encode_value
+from autopilot.gcs.params import decode_value, encode_value
 from autopilot.params import MAX_NAME_LEN, PARAMS, ParamError, ParamSpec, ParamStore, atomic_write
 
 BRIEF_NAMES = {

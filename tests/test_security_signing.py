@@ -34,9 +34,9 @@ import pytest
 import structlog
 
 from autopilot import eventlog
-from autopilot.gcs_vehicle import MODE_FOLLOW, MODE_HOLD
+from autopilot.gcs.signing import TICKS_PER_S
+from autopilot.gcs.vehicle import MODE_FOLLOW, MODE_HOLD
 from autopilot.params import PARAMS
-from autopilot.signing import TICKS_PER_S
 from tests.test_gcs_support import GcsClient, LinkThread, mavlink, read_tlog
 
 KEY = hashlib.sha256(b"test_security_signing: the boat's key").digest()

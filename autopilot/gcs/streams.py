@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import development as mavlink
 
-from autopilot.gcs_transport import Message
-from autopilot.gcs_vehicle import GnssReceiver, SensorHealth, Telemetry, Vehicle
+from autopilot.gcs.transport import Message
+from autopilot.gcs.vehicle import GnssReceiver, SensorHealth, Telemetry, Vehicle
 from autopilot.params import ParamStore
 
 MAX_RATE_HZ = 50.0

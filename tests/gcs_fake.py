@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
-from autopilot.gcs_vehicle import (
+from autopilot.gcs.vehicle import (
     FIX_NONE,
     FIX_RTK_FIXED,
     MODE_FOLLOW,

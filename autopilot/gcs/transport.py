@@ -21,8 +21,8 @@ from typing import Any, Literal, TypeAlias
 
 import structlog
 
-from autopilot.signing import Signing, SigningMAVLink
-from autopilot.tlog import TlogWriter
+from autopilot.gcs.signing import Signing, SigningMAVLink
+from autopilot.gcs.tlog import TlogWriter
 
 log = structlog.get_logger(__name__)
 

@@ -34,8 +34,8 @@ from pathlib import Path
 import structlog
 from pymavlink.dialects.v20 import development as mavlink
 
-from autopilot import gcs_streams as streams
-from autopilot.gcs_commands import (
+from autopilot.gcs import streams
+from autopilot.gcs.commands import (
     MISSION_IDS,
     MISSION_WRITES,
     Command,
@@ -45,9 +45,11 @@ from autopilot.gcs_commands import (
     mission_ack,
     mission_reply,
 )
-from autopilot.gcs_params import ParamProtocol
-from autopilot.gcs_streams import VersionInfo
-from autopilot.gcs_transport import (
+from autopilot.gcs.params import ParamProtocol
+from autopilot.gcs.signing import Signing, SigningKeyError
+from autopilot.gcs.streams import VersionInfo
+from autopilot.gcs.tlog import TlogWriter
+from autopilot.gcs.transport import (
     Channel,
     ChannelHost,
     Endpoint,
@@ -56,7 +58,7 @@ from autopilot.gcs_transport import (
     Message,
     make_endpoint,
 )
-from autopilot.gcs_vehicle import (
+from autopilot.gcs.vehicle import (
     MODE_FOLLOW,
     MODE_HOLD,
     MODE_MANUAL,
@@ -68,8 +70,6 @@ from autopilot.gcs_vehicle import (
     Vehicle,
 )
 from autopilot.params import ParamStore
-from autopilot.signing import Signing, SigningKeyError
-from autopilot.tlog import TlogWriter
 
 __all__ = [
     "MODE_FOLLOW", "MODE_HOLD", "MODE_MANUAL", "EndpointError", "FollowFilter", "GcsLink",

@@ -23,7 +23,7 @@ from collections.abc import Callable
 import structlog
 from pymavlink.dialects.v20 import development as mavlink
 
-from autopilot.gcs_transport import Message
+from autopilot.gcs.transport import Message
 from autopilot.params import ParamStore, ParamValue
 
 log = structlog.get_logger(__name__)

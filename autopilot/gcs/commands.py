@@ -20,8 +20,8 @@ from typing import Protocol
 import structlog
 from pymavlink.dialects.v20 import development as mavlink
 
-from autopilot.gcs_transport import Channel, Message
-from autopilot.gcs_vehicle import Vehicle
+from autopilot.gcs.transport import Channel, Message
+from autopilot.gcs.vehicle import Vehicle
 from autopilot.params import ParamStore
 
 log = structlog.get_logger(__name__)
