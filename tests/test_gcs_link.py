@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import struct
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -33,16 +32,18 @@ def gcs(server: LinkThread) -> Iterator[GcsClient]:
 
 
 def _int_param(msg: object) -> int:
-    """A PARAM_VALUE's value decoded bytewise as int32."""
-    return int(struct.unpack("<i", struct.pack("<f", msg.param_value))[0])  # type: ignore[attr-defined]
+    """A PARAM_VALUE's integer value, C-cast as ArduPilot sends it (12 as 12.0)."""
+    value = msg.param_value  # type: ignore[attr-defined]
+    assert value == int(value), value
+    return int(value)
 
 
 def test_heartbeat_identifies_a_surface_boat(gcs: GcsClient) -> None:
-    """The vehicle's heartbeat says boat, generic autopilot, custom mode HOLD, disarmed."""
+    """The heartbeat says boat, ArduPilot (Rover's personality), custom mode HOLD, disarmed."""
     hb = gcs.wait("HEARTBEAT", cond=lambda m: m.get_srcSystem() == 1)
     assert hb.get_srcComponent() == mavlink.MAV_COMP_ID_AUTOPILOT1
     assert hb.type == mavlink.MAV_TYPE_SURFACE_BOAT
-    assert hb.autopilot == mavlink.MAV_AUTOPILOT_GENERIC
+    assert hb.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
     assert hb.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     assert hb.custom_mode == MODE_HOLD
@@ -85,13 +86,18 @@ def test_parameter_set_echoes_the_new_value(server: LinkThread, gcs: GcsClient) 
     assert server.call(lambda: server.params.get("TRK_D1")) == pytest.approx(650.0)
 
 
-def test_integer_parameter_set_travels_bytewise(server: LinkThread, gcs: GcsClient) -> None:
-    """An INT32 parameter set bytewise is applied and echoed bytewise."""
-    value = struct.unpack("<f", struct.pack("<i", 12))[0]
-    gcs.mav.param_set_send(1, 1, b"MPC_NP", value, mavlink.MAV_PARAM_TYPE_INT32)
+def test_integer_parameter_set_is_c_cast_like_ardupilot(
+        server: LinkThread, gcs: GcsClient) -> None:
+    """An INT32 set as 12.0 is applied and echoed as 12.0; a REAL32 11.9999 or 12.7 sets 12."""
+    gcs.mav.param_set_send(1, 1, b"MPC_NP", 12.0, mavlink.MAV_PARAM_TYPE_INT32)
     m = gcs.wait("PARAM_VALUE", cond=lambda m: m.param_id == "MPC_NP")
-    assert _int_param(m) == 12
+    assert m.param_type == mavlink.MAV_PARAM_TYPE_INT32 and m.param_value == 12.0
     assert server.call(lambda: server.params.get("MPC_NP")) == 12
+    for sent, applied in ((13.9999, 14), (12.7, 12)):
+        gcs.mav.param_set_send(1, 1, b"MPC_NP", sent, mavlink.MAV_PARAM_TYPE_REAL32)
+        m = gcs.wait("PARAM_VALUE", cond=lambda m: m.param_id == "MPC_NP")
+        assert m.param_type == mavlink.MAV_PARAM_TYPE_INT32 and m.param_value == applied
+        assert server.call(lambda: server.params.get("MPC_NP")) == applied
 
 
 def test_refused_parameter_set_echoes_the_old_value_and_says_why(
@@ -188,7 +194,7 @@ def test_autopilot_version_follows_its_ack(gcs: GcsClient) -> None:
     assert nxt.capabilities == (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
                                 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
+                                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
 
 
 def test_unknown_commands_are_unsupported_at_once(gcs: GcsClient) -> None:

@@ -118,3 +118,25 @@ def test_mavproxy_shows_arming_refusals(mavproxy: tuple[LinkThread, MavProxy]) -
     mp.expect(r"PreArm: no GNSS fix")
     mp.expect(r"COMPONENT_ARM_DISARM: FAILED")
     assert not server.vehicle.armed
+
+
+def test_mavproxy_shows_and_sets_integer_parameters(
+        mavproxy: tuple[LinkThread, MavProxy]) -> None:
+    """MAVProxy (which C-casts, as ArduPilot does) shows MPC_NP as 10 and sets it to 12 cleanly."""
+    server, mp = mavproxy
+    mp.expect(r"online system 1")
+    mp.send("param fetch")
+    mp.expect(rf"Received {len(server.params)} parameters")
+    mp.send("param show MPC_NP")
+    assert re.search(r"MPC_NP\s+10(\.0)?\b", mp.expect(r"MPC_NP\s"))
+    mp.send("param set MPC_NP 12")
+    deadline = time.monotonic() + 10.0
+    while server.call(lambda: server.params.get("MPC_NP")) != 12:
+        assert time.monotonic() < deadline, "MAVProxy's PARAM_SET never arrived"
+        time.sleep(0.1)
+    mp.send("param show FOLL_SYSID")
+    mp.expect(r"FOLL_SYSID\s+0")
+    mp.send("param show MPC_NP")
+    assert re.search(r"MPC_NP\s+12(\.0)?\b", mp.expect(r"MPC_NP\s"))
+    assert not any("Failed to set" in line or "e-4" in line for line in mp.transcript), \
+        mp.transcript

@@ -12,8 +12,9 @@ from tests.test_gcs_support import LinkThread, free_udp_port
 
 mavsdk = pytest.importorskip("mavsdk.asyncio", reason="MAVSDK not installed (pip install mavsdk)")
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
+from mavsdk.asyncio.plugins.follow_me import FollowMeAsync  # noqa: E402
 from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
-from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
+from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
 
 T = TypeVar("T")
 TIMEOUT_S = 15.0
@@ -43,7 +44,7 @@ async def _until(gen: AsyncIterator[Any], cond: Any) -> Any:
 
 
 async def test_mavsdk_reads_telemetry_and_parameters_and_arms() -> None:
-    """MAVSDK finds the autopilot, reads position/GPS, all parameters (ints bytewise), arms."""
+    """MAVSDK finds the autopilot, reads position/GPS, all parameters (ints C-cast), arms."""
     port = free_udp_port()
     cfg = mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION)
     async with mavsdk.Mavsdk(cfg) as m:
@@ -80,3 +81,37 @@ async def test_mavsdk_reads_telemetry_and_parameters_and_arms() -> None:
             await asyncio.sleep(0.5)
             server.call(lambda: server.link.send_statustext(4, "Target lost"))
             assert "Target lost" in (await waiting).text
+
+
+async def test_mavsdk_reports_and_sets_rovers_modes() -> None:
+    """MAVSDK reads Hold, FollowMe and Manual; hold() and FollowMe.start() set them; RTL is refused.
+
+    MAVSDK maps an ArduPilot boat's custom modes with Rover's table
+    (to_flight_mode_from_ardupilot_rover_mode) and sets a mode with MAV_CMD_DO_SET_MODE,
+    param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 = Rover's number.
+    """
+    port = free_udp_port()
+    cfg = mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION)
+    async with mavsdk.Mavsdk(cfg) as m:
+        await m.add_any_connection(f"udpin://127.0.0.1:{port}")
+        with LinkThread(endpoints=[f"udpout:127.0.0.1:{port}"]) as server:
+            system = await _within(m.first_autopilot(timeout_s=TIMEOUT_S))
+            assert system is not None
+            tel = TelemetryAsync(system)
+            modes = tel.subscribe_flight_mode()
+            assert await _first(modes) == FlightMode.HOLD
+
+            await _within(FollowMeAsync(system).start())
+            assert server.vehicle.custom_mode == 6
+            assert await _until(modes, lambda f: f != FlightMode.HOLD) == FlightMode.FOLLOW_ME
+
+            await _within(ActionAsync(system).hold())
+            assert server.vehicle.custom_mode == 4
+            assert await _until(modes, lambda f: f != FlightMode.FOLLOW_ME) == FlightMode.HOLD
+
+            server.call(lambda: server.vehicle.request_mode(0))  # e.g. the operator's wheel
+            assert await _until(modes, lambda f: f != FlightMode.HOLD) == FlightMode.MANUAL
+
+            with pytest.raises(Exception, match=r"(?i)denied|unsupported|failed"):
+                await _within(ActionAsync(system).return_to_launch())  # no RTL on this boat
+            assert server.vehicle.custom_mode == 0 and 11 not in server.vehicle.mode_requests

@@ -164,18 +164,25 @@ def test_ftp_nak_answers_the_request_header() -> None:
     assert (seq, session, opcode, size, req_opcode) == (42, 7, 129, 1, 4)
 
 
-def test_c_cast_integers_are_accepted_when_unambiguous() -> None:
-    """MAVProxy's C-cast 12.0 for an INT32 parameter is read as 12; bytewise still works."""
+def test_integer_sets_are_read_as_ardupilot_reads_them() -> None:
+    """12.0 (INT32 or REAL32) sets 12; 12.7 sets 12; NaN, a bytewise 15 and UINT8 are refused."""
     store = ParamStore()
     sent: list[mavlink.MAVLink_message] = []
-    proto = ParamProtocol(store, 1, 1, sent.append, lambda sev, text: None)
-    msg = mavlink.MAVLink_param_set_message(1, 1, b"MPC_NP", 12.0, mavlink.MAV_PARAM_TYPE_INT32)
-    assert proto.handle_set(msg) and store.get("MPC_NP") == 12
+    texts: list[str] = []
+    proto = ParamProtocol(store, 1, 1, sent.append, lambda sev, text: texts.append(text))
+
+    def put(value: float, ptype: int = mavlink.MAV_PARAM_TYPE_INT32) -> bool:
+        return proto.handle_set(mavlink.MAVLink_param_set_message(1, 1, b"MPC_NP", value, ptype))
+
+    assert put(12.0) and store.get("MPC_NP") == 12
+    assert put(13.0, mavlink.MAV_PARAM_TYPE_REAL32) and store.get("MPC_NP") == 13
+    assert put(12.7) and store.get("MPC_NP") == 12
     bytewise = struct.unpack("<f", struct.pack("<i", 15))[0]
-    msg = mavlink.MAVLink_param_set_message(1, 1, b"MPC_NP", bytewise,
-                                            mavlink.MAV_PARAM_TYPE_INT32)
-    assert proto.handle_set(msg) and store.get("MPC_NP") == 15
-    assert len(sent) == 2
+    assert not put(bytewise) and "bytewise" in texts[-1]
+    assert not put(math.nan) and "not a number" in texts[-1]
+    assert not put(14.0, mavlink.MAV_PARAM_TYPE_UINT8) and "INT32, not UINT8" in texts[-1]
+    assert store.get("MPC_NP") == 12
+    assert len(sent) == 6 and all(m.param_value == 12.0 for m in sent[2:])
 
 
 def test_signing_policy_without_a_key_accepts_everything(tmp_path: Path) -> None:

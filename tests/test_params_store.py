@@ -5,11 +5,13 @@ from __future__ import annotations
 import json
 import math
 import os
+import struct
 from pathlib import Path
 
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from pymavlink.dialects.v20 import development as mavlink
 
 from autopilot.gcs.params import decode_value, encode_value
 from autopilot.params import MAX_NAME_LEN, PARAMS, ParamError, ParamSpec, ParamStore, atomic_write
@@ -158,32 +160,36 @@ def test_a_malformed_table_is_rejected() -> None:
         ParamStore(specs=(dup, dup))
 
 
-def _signalling_nan_bits(value: int) -> bool:
-    """True if the int32's bits are a float32 signalling NaN (Python floats quieten those)."""
-    bits = value & 0xFFFFFFFF
-    return (bits >> 23) & 0xFF == 0xFF and not bits & 0x400000 and bool(bits & 0x3FFFFF)
-
-
-@given(st.integers(min_value=-(2**31), max_value=2**31 - 1).filter(
-    lambda v: not _signalling_nan_bits(v)))
-def test_integer_values_roundtrip_bytewise(value: int) -> None:
-    """Every int32 except signalling-NaN bit patterns survives the bytewise encoding."""
+@given(st.integers(min_value=-(2**24), max_value=2**24))
+def test_integer_values_roundtrip_c_cast(value: int) -> None:
+    """Every integer a float32 holds exactly travels as that float and reads back (C cast)."""
     as_float, ptype = encode_value("int", value)
-    assert decode_value(as_float, ptype) == value
+    assert ptype == mavlink.MAV_PARAM_TYPE_INT32 and as_float == float(value)
+    as_float32 = struct.unpack("<f", struct.pack("<f", as_float))[0]
+    assert decode_value("int", as_float32) == value
 
 
-def test_integer_parameter_ranges_avoid_unencodable_values() -> None:
-    """No integer parameter's range reaches the signalling-NaN patterns (|v| < 2**23)."""
+@given(st.floats(min_value=-(2**23), max_value=2**23, width=32))
+def test_float_sets_on_integers_truncate_after_ardupilots_rounding_addition(x: float) -> None:
+    """A float set on an integer is x + 0.01 away from zero, truncated (AP_Param::set_float)."""
+    got = decode_value("int", x)
+    assert isinstance(got, int) and abs(got - x) < 1.0
+    assert got == math.trunc(x) or abs(x - round(x)) < 0.011  # only a near-integer rounds up
+    assert decode_value("int", float(round(x))) == round(x)
+
+
+def test_integer_parameter_ranges_are_exact_in_a_float32() -> None:
+    """Every integer parameter's range is inside ±2**24, so the C cast is exact."""
     for p in PARAMS:
         if p.kind == "int":
-            assert -(2**23) < p.min <= p.max < 2**23
+            assert -(2**24) <= p.min <= p.max <= 2**24
 
 
 @given(st.floats(allow_nan=False, allow_infinity=False, width=32))
 def test_float_values_roundtrip_as_real32(value: float) -> None:
     """A float32 value is sent and read back unchanged as REAL32."""
     as_float, ptype = encode_value("float", value)
-    assert decode_value(as_float, ptype) == value
+    assert ptype == mavlink.MAV_PARAM_TYPE_REAL32 and decode_value("float", as_float) == value
 
 
 def test_controller_tunables_reach_bompc() -> None:

@@ -340,9 +340,8 @@ def _out_of_range(spec: Any) -> list[tuple[float, int]]:
            (-3.0e38, real)]
     if spec.kind == "int":
         for v in (int(spec.max) + 1, int(spec.min) - 1, int(spec.max) + 1000):
-            as_float = struct.unpack("<f", struct.pack("<i", v))[0]
-            bad.append((as_float, mavlink.MAV_PARAM_TYPE_INT32))
-        bad.append((spec.min + 0.5, real))
+            bad.append((float(v), mavlink.MAV_PARAM_TYPE_INT32))  # C-cast, as ArduPilot's
+        bad.append((spec.max + 1.5, real))
     else:
         bad += [(spec.max + max(1.0, span), real), (spec.min - max(1.0, span), real)]
     return bad
@@ -356,10 +355,7 @@ def test_no_parameter_can_be_set_out_of_range_even_with_the_key(
         for value, ptype in _out_of_range(spec):
             legit.mav.param_set_send(1, 1, spec.name.encode(), value, ptype)
             echo = legit.wait("PARAM_VALUE", cond=lambda m, n=spec.name: m.param_id == n)
-            if spec.kind == "int":
-                echoed: float = struct.unpack("<i", struct.pack("<f", echo.param_value))[0]
-            else:
-                echoed = echo.param_value
+            echoed: float = echo.param_value
             assert echoed == pytest.approx(before[spec.name]), (spec.name, value)
     legit.mav.param_set_send(1, 1, b"TRK_D2", 600.0, mavlink.MAV_PARAM_TYPE_REAL32)
     assert legit.wait("PARAM_VALUE", cond=lambda m: m.param_id == "TRK_D2").param_value == \

@@ -26,7 +26,11 @@ from autopilot.params import ParamStore
 
 log = structlog.get_logger(__name__)
 
-ARM_FORCE_MAGIC = 21196
+ARM_FORCE_MAGIC = 2989
+"""MAV_CMD_COMPONENT_ARM_DISARM param2 that arms past the checks: ArduPilot's
+magic_force_arm_value (GCS_MAVLink/GCS.h), what QGC's Vehicle::forceArm sends."""
+DISARM_FORCE_MAGIC = 21196
+"""ArduPilot's magic_force_disarm_value; the MAVLink spec's force value for both directions."""
 RESULT_NAMES = {
     mavlink.MAV_RESULT_ACCEPTED: "ACCEPTED", mavlink.MAV_RESULT_DENIED: "DENIED",
     mavlink.MAV_RESULT_UNSUPPORTED: "UNSUPPORTED", mavlink.MAV_RESULT_FAILED: "FAILED",
@@ -144,12 +148,12 @@ class CommandHandler:
     # --- arming and modes ------------------------------------------------------------
 
     def _arm_disarm(self, channel: Channel, cmd: Command) -> Outcome:
-        """MAV_CMD_COMPONENT_ARM_DISARM: param1 1 arm / 0 disarm, param2 21196 force."""
+        """MAV_CMD_COMPONENT_ARM_DISARM: param1 1 arm / 0 disarm, param2 2989 or 21196 force."""
         p1 = cmd.params[0]
         if p1 not in (0.0, 1.0):
             return Outcome(mavlink.MAV_RESULT_DENIED, f"Arm: param1 must be 0 or 1, got {p1:g}")
         arm = p1 == 1.0
-        force = int(cmd.params[1]) == ARM_FORCE_MAGIC if math.isfinite(cmd.params[1]) else False
+        force = cmd.params[1] in (float(ARM_FORCE_MAGIC), float(DISARM_FORCE_MAGIC))
         ok, reason = self.ctx.vehicle.request_arm(arm, force)
         if ok:
             return Outcome(mavlink.MAV_RESULT_ACCEPTED, takes_control=True)

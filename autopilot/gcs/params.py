@@ -6,20 +6,27 @@ store and always answered with a PARAM_VALUE broadcast to every link: the new va
 unchanged current value when the set is refused (plus a STATUSTEXT saying why). Changes made
 by the daemon itself are broadcast too, so every ground station's cache stays right.
 
-Integer parameters travel bytewise (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE): the
-int32's four bytes are sent as the float field's four bytes, as QGC and MAVSDK expect from a
-non-ArduPilot autopilot. A PARAM_SET must carry the parameter's own type (REAL32 for a float,
-INT32 for an integer); for an integer REAL32 is accepted too, read C-cast (ArduPilot's
-convention, pymavlink's default type). Any other type is refused: reading the float's bits as
-that type would turn NaN or 2.0 into 0.
+Values are encoded as ArduPilot encodes them (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST):
+PARAM_VALUE carries the parameter's declared type (INT32 for an integer, REAL32 for a float)
+and the value cast to float, so 12 travels as 12.0. That is what QGC's APM plugin converts
+(APMFirmwarePlugin::_handleIncomingParamValue / _handleOutgoingParamSetThreadSafe), what
+MAVProxy assumes and what MAVSDK uses for an ArduPilot autopilot. A PARAM_SET is read the way
+ArduPilot's AP_Param::set_float reads it: NaN and infinities are refused, and for an integer
+parameter 0.01 is added away from zero before the value is truncated, so 11.9999 is 12 and 2.7
+is 2. Every int32 in this table's ranges (far below 2**24) is exact in a float.
+
+Two checks ArduPilot does not make, because each would otherwise turn a client's mistake into
+a silent 0: the param_type must be the parameter's own (INT32 or REAL32) or REAL32 (what
+pymavlink and MAVSDK send for a float), and a non-zero subnormal for an integer parameter is
+refused as a bytewise-encoded integer (a PX4-style client's 12 is 1.7e-44).
 """
 
 from __future__ import annotations
 
 import math
-import struct
 from collections.abc import Callable
 
+import numpy as np
 import structlog
 from pymavlink.dialects.v20 import development as mavlink
 
@@ -28,17 +35,14 @@ from autopilot.params import ParamStore, ParamValue
 
 log = structlog.get_logger(__name__)
 
-_INT_TYPES: dict[int, str] = {
-    mavlink.MAV_PARAM_TYPE_UINT8: "<B", mavlink.MAV_PARAM_TYPE_INT8: "<b",
-    mavlink.MAV_PARAM_TYPE_UINT16: "<H", mavlink.MAV_PARAM_TYPE_INT16: "<h",
-    mavlink.MAV_PARAM_TYPE_UINT32: "<I", mavlink.MAV_PARAM_TYPE_INT32: "<i",
-}
+ROUNDING_ADDITION = 0.01
+"""ArduPilot adds this (away from zero) before casting a set value to an integer (AP_Param)."""
 
 
 def encode_value(kind: str, value: ParamValue) -> tuple[float, int]:
-    """(float field, MAV_PARAM_TYPE) for a value: ints bytewise as INT32, floats as REAL32."""
+    """(float field, MAV_PARAM_TYPE) for a value: C-cast, ints as INT32, floats as REAL32."""
     if kind == "int":
-        return struct.unpack("<f", struct.pack("<i", int(value)))[0], mavlink.MAV_PARAM_TYPE_INT32
+        return float(int(value)), mavlink.MAV_PARAM_TYPE_INT32
     return float(value), mavlink.MAV_PARAM_TYPE_REAL32
 
 
@@ -47,6 +51,8 @@ ACCEPTED_TYPES: dict[str, tuple[int, ...]] = {
     "int": (mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_REAL32),
 }
 """The PARAM_SET param_types taken for each kind of parameter (the first is its own type)."""
+FLOAT32_TINY = 1.1754943508222875e-38
+"""The smallest normal float32: below it (but not 0) an integer set was encoded bytewise."""
 
 
 def type_name(param_type: int) -> str:
@@ -57,18 +63,19 @@ def type_name(param_type: int) -> str:
     return entry.name.removeprefix("MAV_PARAM_TYPE_")
 
 
-def decode_value(param_value: float, param_type: int) -> float | int:
-    """The value a PARAM_SET carries, read bytewise according to its declared MAV_PARAM_TYPE.
+def decode_value(kind: str, param_value: float) -> float | int | None:
+    """The value a PARAM_SET carries for a parameter of `kind`; None for NaN or infinity.
 
-    Only meaningful for a type the parameter accepts (`ACCEPTED_TYPES`): ParamProtocol
-    refuses the others before decoding.
+    ArduPilot's AP_Param::set_float: an integer is the float plus 0.01 away from zero,
+    truncated towards zero (the C cast).
     """
-    fmt = _INT_TYPES.get(param_type)
-    if fmt is None:  # REAL32: the float as is
+    if not math.isfinite(param_value):
+        return None
+    if kind != "int":
         return float(param_value)
-    raw = struct.pack("<f", param_value)
-    size = struct.calcsize(fmt)
-    return int(struct.unpack(fmt, raw[:size])[0])
+    # In float32, as ArduPilot adds it; the cast truncates towards zero.
+    step = np.float32(math.copysign(ROUNDING_ADDITION, param_value))
+    return int(np.float32(param_value) + step)
 
 
 def param_id_str(param_id: bytes | str) -> str:
@@ -142,14 +149,23 @@ class ParamProtocol:
             self._statustext(mavlink.MAV_SEVERITY_WARNING, f"Param {name}: unknown parameter")
             return False
         kind = self.store.spec(name).kind
+        value = decode_value(kind, msg.param_value)
+        reason = ""
         if msg.param_type not in ACCEPTED_TYPES[kind]:
-            own = type_name(ACCEPTED_TYPES[kind][0])
-            reason = f"{name} is {own}, not {type_name(msg.param_type)}"
-            log.info("param_set_refused", param=name, param_type=msg.param_type, reason=reason)
+            reason = (f"{name} is {type_name(ACCEPTED_TYPES[kind][0])}, "
+                      f"not {type_name(msg.param_type)}")
+        elif value is None:
+            reason = f"{name}: {msg.param_value} is not a number"
+        elif kind == "int" and 0.0 < abs(msg.param_value) < FLOAT32_TINY:
+            reason = (f"{name}: {msg.param_value:.3g} is a bytewise integer; "
+                      "send integers as floats (12 as 12.0)")
+        if reason:
+            log.info("param_set_refused", param=name, param_type=msg.param_type,
+                     reason=reason)
             self._statustext(mavlink.MAV_SEVERITY_WARNING, f"Param refused: {reason}")
             self._broadcast(self.value_message(name))
             return False
-        value = self._decode(name, msg.param_value, msg.param_type)
+        assert value is not None
         self._setting = True
         try:
             ok, reason = self.store.set(name, value)
@@ -160,23 +176,6 @@ class ParamProtocol:
             self._statustext(mavlink.MAV_SEVERITY_WARNING, f"Param refused: {reason}")
         self._broadcast(self.value_message(name))
         return ok
-
-    def _decode(self, name: str, param_value: float, param_type: int) -> float | int:
-        """Bytewise decoding, with a C-cast fallback for integer parameters.
-
-        `param_type` is one the parameter accepts (handle_set refuses the others). MAVProxy
-        (ArduPilot's convention) sends integers C-cast (12 as 12.0) even to a bytewise
-        autopilot. For this table the two readings cannot be confused: a bytewise integer in
-        range reads as a denormal float, a C-cast one as a huge integer.
-        """
-        value = decode_value(param_value, param_type)
-        spec = self.store.spec(name)
-        if (spec.kind == "int" and param_type in _INT_TYPES
-                and not spec.min <= value <= spec.max
-                and math.isfinite(param_value) and param_value == math.floor(param_value)
-                and spec.min <= param_value <= spec.max):
-            return int(param_value)
-        return value
 
     def refuse_set(self, msg: Message, reason: str) -> None:
         """Answer a PARAM_SET the link will not apply (e.g. unsigned) with the current value."""

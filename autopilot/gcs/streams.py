@@ -136,7 +136,7 @@ def sensor_bits(t: Telemetry) -> tuple[int, int, int]:
 
 
 def heartbeat(s: Snapshot) -> list[Message]:
-    """HEARTBEAT: a boat, generic autopilot, custom mode, armed bit, state."""
+    """HEARTBEAT: a boat, ArduPilot's autopilot id (Rover's personality), mode, armed, state."""
     base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     if s.armed:
         base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
@@ -147,7 +147,7 @@ def heartbeat(s: Snapshot) -> list[Message]:
     else:
         state = mavlink.MAV_STATE_STANDBY
     return [mavlink.MAVLink_heartbeat_message(
-        type=mavlink.MAV_TYPE_SURFACE_BOAT, autopilot=mavlink.MAV_AUTOPILOT_GENERIC,
+        type=mavlink.MAV_TYPE_SURFACE_BOAT, autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
         base_mode=base, custom_mode=s.custom_mode, system_status=state, mavlink_version=3)]
 
 
@@ -370,11 +370,15 @@ class VersionInfo:
 CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
+                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
+"""ArduPilot's bits that this link implements: integers are C-cast like ArduPilot's (QGC's
+APM plugin converts them, MAVProxy and MAVSDK assume them for ArduPilot). ArduPilot's others
+(FTP, MISSION_FENCE, MISSION_RALLY, SET_POSITION_TARGET_*, COMPASS_CALIBRATION, ...) are not
+claimed, since none of them is implemented here."""
 
 
 def autopilot_version(info: VersionInfo) -> Message:
-    """AUTOPILOT_VERSION: capabilities MAVLINK2 | MISSION_INT | COMMAND_INT | BYTEWISE."""
+    """AUTOPILOT_VERSION: capabilities MAVLINK2 | MISSION_INT | COMMAND_INT | C_CAST."""
     sw = ((info.major & 0xFF) << 24 | (info.minor & 0xFF) << 16 | (info.patch & 0xFF) << 8
           | mavlink.FIRMWARE_VERSION_TYPE_DEV)
     custom = list(info.git_hash[:8].ljust(8, b"\0"))

@@ -192,7 +192,7 @@ class Vehicle(Protocol):
         ...
 
     def request_arm(self, arm: bool, force: bool) -> Result:
-        """Arm or disarm; `force` skips the pre-arm checks (MAVLink magic 21196)."""
+        """Arm or disarm; `force` skips the pre-arm checks (param2 2989 or 21196)."""
         ...
 
     def request_mode(self, number: int) -> Result:
