@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: sim test test-slow fuzz lint bench clean
+.PHONY: sim test test-slow fuzz lint bench clean dialect
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -14,6 +14,10 @@ $(STAMP): pyproject.toml
 
 sim: $(STAMP)
 	$(BIN)/autopilot sim --scenario paper-square
+
+# The MAVLink dialect of the ground-station link, from autopilot/gcs/message_definitions/.
+dialect: $(STAMP)
+	$(BIN)/python -m autopilot.gcs.dialect_gen
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -201,7 +201,7 @@ def test_unknown_commands_are_unsupported_at_once(gcs: GcsClient) -> None:
     """Commands the boat does not implement get MAV_RESULT_UNSUPPORTED, long or int."""
     ack = gcs.command(mavlink.MAV_CMD_NAV_TAKEOFF)
     assert ack.result == mavlink.MAV_RESULT_UNSUPPORTED
-    ack = gcs.command(mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION, 1)
+    ack = gcs.command(mavlink.MAV_CMD_PREFLIGHT_CALIBRATION, 1)
     assert ack.result == mavlink.MAV_RESULT_UNSUPPORTED
     gcs.mav.command_int_send(1, 1, 0, mavlink.MAV_CMD_DO_REPOSITION, 0, 0, 0, 0, 0, 0, 0, 0, 0)
     ack = gcs.wait("COMMAND_ACK", cond=lambda m: m.command == mavlink.MAV_CMD_DO_REPOSITION)

@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 import structlog
-from pymavlink.dialects.v20 import development as mavlink
 
+from autopilot.gcs import dialect as mavlink
 from autopilot.gcs.transport import Channel, Message
 from autopilot.gcs.vehicle import Vehicle
 from autopilot.params import ParamStore
@@ -126,6 +126,7 @@ class CommandHandler:
             mavlink.MAV_CMD_GET_MESSAGE_INTERVAL: self._get_message_interval,
             mavlink.MAV_CMD_REQUEST_MESSAGE: self._request_message,
             mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._request_capabilities,
+            mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION: self._request_protocol_version,
         }
 
     @property
@@ -245,6 +246,12 @@ class CommandHandler:
     def _request_capabilities(self, channel: Channel, cmd: Command) -> Outcome:
         """MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES (deprecated; MAVSDK 1 uses it)."""
         msgs = self.ctx.request_message(channel, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, ())
+        return Outcome(mavlink.MAV_RESULT_ACCEPTED, follow_up=msgs or [])
+
+
+    def _request_protocol_version(self, channel: Channel, cmd: Command) -> Outcome:
+        """MAV_CMD_REQUEST_PROTOCOL_VERSION (deprecated for REQUEST_MESSAGE 300)."""
+        msgs = self.ctx.request_message(channel, mavlink.MAVLINK_MSG_ID_PROTOCOL_VERSION, ())
         return Outcome(mavlink.MAV_RESULT_ACCEPTED, follow_up=msgs or [])
 
 

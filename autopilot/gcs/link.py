@@ -32,8 +32,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import structlog
-from pymavlink.dialects.v20 import development as mavlink
 
+from autopilot.gcs import dialect as mavlink
 from autopilot.gcs import streams
 from autopilot.gcs.commands import (
     MISSION_IDS,
@@ -561,6 +561,8 @@ class GcsLink:
         """The message(s) MAV_CMD_REQUEST_MESSAGE asks for, or None if not served."""
         if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return [streams.autopilot_version(self.version)]
+        if msg_id == mavlink.MAVLINK_MSG_ID_PROTOCOL_VERSION:
+            return [streams.protocol_version()]
         if msg_id == mavlink.MAVLINK_MSG_ID_AVAILABLE_MODES:
             index = int(params[0]) if params and math.isfinite(params[0]) else 0
             return streams.available_modes(self.vehicle.modes(), index) or None

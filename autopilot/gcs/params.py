@@ -28,8 +28,8 @@ from collections.abc import Callable
 
 import numpy as np
 import structlog
-from pymavlink.dialects.v20 import development as mavlink
 
+from autopilot.gcs import dialect as mavlink
 from autopilot.gcs.transport import Message
 from autopilot.params import ParamStore, ParamValue
 

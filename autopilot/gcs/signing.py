@@ -28,8 +28,8 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import structlog
-from pymavlink.dialects.v20 import development as mavlink
 
+from autopilot.gcs import dialect as mavlink
 from autopilot.params import atomic_write
 
 log = structlog.get_logger(__name__)

@@ -12,8 +12,8 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from pymavlink.dialects.v20 import development as mavlink
-
+from autopilot.gcs import dialect as mavlink
+from autopilot.gcs.dialect_gen import DEFINITIONS_COMMIT
 from autopilot.gcs.transport import Message
 from autopilot.gcs.vehicle import GnssReceiver, SensorHealth, Telemetry, Vehicle
 from autopilot.params import ParamStore
@@ -387,6 +387,18 @@ def autopilot_version(info: VersionInfo) -> Message:
         os_sw_version=0, board_version=0, flight_custom_version=custom,
         middleware_custom_version=[0] * 8, os_custom_version=[0] * 8,
         vendor_id=info.vendor_id, product_id=info.product_id, uid=info.uid)
+
+
+def protocol_version() -> Message:
+    """PROTOCOL_VERSION: MAVLink 2 (200), 1 still understood (100), the definitions' git hash.
+
+    QGroundControl asks for it at connect (InitialConnectStateMachine::_stateRequestProtocolVersion)
+    and falls back to MAVLink 1 for the vehicle when it never comes; MAVLink 1 cannot be signed.
+    """
+    return mavlink.MAVLink_protocol_version_message(
+        version=200, min_version=100, max_version=200,
+        spec_version_hash=list(bytes.fromhex(DEFINITIONS_COMMIT)[:8]),
+        library_version_hash=[0] * 8)
 
 
 def available_modes(modes: Sequence[tuple[int, str]], index: int) -> list[Message]:

@@ -14,7 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
 
-from pymavlink.dialects.v20 import development as mavlink
+from autopilot.gcs import dialect as mavlink
 
 NEVER_LOGGED: frozenset[int] = frozenset({mavlink.MAVLINK_MSG_ID_SETUP_SIGNING})
 
