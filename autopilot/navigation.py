@@ -96,6 +96,17 @@ class NavSolution:
         return {"bow": self.bow_fix, "stern": self.stern_fix}.get(receiver)
 
 
+@dataclass(frozen=True, slots=True)
+class ReceiverMotion:
+    """One receiver's speed, course and accuracies, as GPS_RAW_INT reports them; NaN unknown."""
+
+    sog_mps: float = math.nan
+    cog_rad: float = math.nan
+    h_acc_m: float = math.nan
+    v_acc_m: float = math.nan
+    speed_acc_mps: float = math.nan
+
+
 @dataclass(slots=True)
 class _Receiver:
     """What the navigator keeps of one receiver."""
@@ -118,6 +129,8 @@ class _Receiver:
     head_std_rad: float | None = None
     acc_t: float = -math.inf
     acc_h_m: float = math.nan
+    acc_v_m: float = math.nan
+    speed_acc_mps: float = math.nan
     track: deque[tuple[float, float, float]] = field(default_factory=deque)
     """Recent good fixes (t, x, y) for a velocity when the receiver sends none."""
 
@@ -373,6 +386,8 @@ class Navigator:
         else:
             rx.vel_ne = None  # a speed without a direction: no use for the state
         rx.vel_t, rx.sog_mps = msg.t, float(sog)
+        acc = msg.speed_acc_mps
+        rx.speed_acc_mps = float(acc) if acc is not None and _finite(acc) else math.nan
         self._sample_heading(msg.t, "single")
         return True
 
@@ -429,6 +444,8 @@ class Navigator:
             self.rejected_absurd += 1
             return False
         rx.acc_t, rx.acc_h_m = msg.t, math.hypot(sn, se)
+        sa = msg.std_alt_m
+        rx.acc_v_m = float(sa) if _finite(sa) and sa >= 0.0 else math.nan
         return True
 
     # ---- the state -----------------------------------------------------------------------
@@ -533,6 +550,36 @@ class Navigator:
         vm = sum(s[1] for s in samples) / n
         psi_end = vm + slope * (0.0 - tm)
         return (t_end, psi_end, slope) if math.isfinite(psi_end) else None
+
+    def receiver_motion(self, name: str, t: float) -> ReceiverMotion:
+        """What GPS_RAW_INT / GPS2_RAW report of receiver `name` at t besides its fix.
+
+        Speed and course from its fresh velocity (or its position slope); accuracies from
+        its fix (NAV-PVT hAcc / vAcc) or, failing those, its fresh GST; NaN where unknown.
+        """
+        rx = self._rx.get(name)
+        if rx is None or not _finite(t):
+            return ReceiverMotion()
+        vel = self._velocity_of(rx, t)
+        fresh_vel = t - rx.vel_t <= self.timeout_s
+        sog = rx.sog_mps if fresh_vel else (math.hypot(*vel) if vel is not None else math.nan)
+        cog = math.nan
+        if vel is not None and math.hypot(*vel) > 0.0:
+            cog = wrap_2pi(math.atan2(vel[1], vel[0]))
+        fix = rx.last_fix
+        fresh_fix = fix is not None and t - fix.t <= self.timeout_s
+        fresh_acc = t - rx.acc_t <= self.timeout_s
+        h_acc = v_acc = math.nan
+        if fresh_fix and fix is not None and fix.h_acc_m is not None:
+            h_acc = fix.h_acc_m
+        elif fresh_acc:
+            h_acc = rx.acc_h_m
+        if fresh_fix and fix is not None and fix.v_acc_m is not None:
+            v_acc = fix.v_acc_m
+        elif fresh_acc:
+            v_acc = rx.acc_v_m
+        return ReceiverMotion(sog_mps=sog, cog_rad=cog, h_acc_m=h_acc, v_acc_m=v_acc,
+                              speed_acc_mps=rx.speed_acc_mps if fresh_vel else math.nan)
 
     def solution(self, t: float, n_rps: float = 0.0, delta_rad: float = 0.0) -> NavSolution:
         """The own-ship state at loop time t (extrapolated from the inputs' times)."""

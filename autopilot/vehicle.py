@@ -514,15 +514,22 @@ def build_telemetry(core: VehicleCore) -> gv.Telemetry:
     if geo is not None:
         lat, lon, alt = geo
     receivers = []
+    # GPS_RAW_INT's yaw: the vessel's heading while it comes from the antennas themselves.
+    gnss_yaw = own.psi_rad % (2 * math.pi) if own is not None and sol.status in (
+        "dual", "relposned", "hdt") else math.nan
     for name in ("bow", "stern"):
         fix = sol.fix(name)
         if fix is None:
             receivers.append(gv.GnssReceiver())
             continue
+        motion = core.nav.receiver_motion(name, now)
         receivers.append(gv.GnssReceiver(
             fix_type=_fix_type(fix.quality), satellites=fix.num_sats,
             hdop=fix.hdop if fix.hdop is not None else math.nan,
-            lat_deg=fix.lat_deg, lon_deg=fix.lon_deg, alt_m=fix.alt_m))
+            h_acc_m=motion.h_acc_m, v_acc_m=motion.v_acc_m,
+            lat_deg=fix.lat_deg, lon_deg=fix.lon_deg, alt_m=fix.alt_m,
+            speed_mps=motion.sog_mps, course_rad=motion.cog_rad,
+            vel_acc_mps=motion.speed_acc_mps, yaw_rad=gnss_yaw))
     tinfo = gv.TargetInfo()
     tt = core.tracker.track(now)
     tgeo = core.nav.ned_to_geodetic(tt.x_m, tt.y_m) if tt is not None else None
@@ -530,7 +537,7 @@ def build_telemetry(core: VehicleCore) -> gv.Telemetry:
         tlat, tlon, _ = tgeo
         ident = str(core.tracker.target_id or "0")
         tinfo = gv.TargetInfo(valid=True, ident=int(ident) if ident.isdigit() else 0,
-                              name=f"TGT{ident}"[:8], lat_deg=tlat, lon_deg=tlon,
+                              name=f"SHIP{ident}"[:8], lat_deg=tlat, lon_deg=tlon,
                               heading_rad=tt.course_rad % (2 * math.pi), speed_mps=tt.speed_mps,
                               age_s=core.tracker.age_s(now))
     sp = core._last_setpoint

@@ -158,6 +158,10 @@ class GnssPosition:
     """Horizontal dilution of precision (GGA); None where the protocol has none (NAV-PVT)."""
     fix_time_s: float | None
     """UTC time of day of the fix as the receiver reports it, s since midnight; None if unknown."""
+    h_acc_m: float | None = None
+    """Horizontal accuracy estimate the receiver reports with the fix (NAV-PVT hAcc); else None."""
+    v_acc_m: float | None = None
+    """Vertical accuracy estimate (NAV-PVT vAcc); None where the protocol has none (GGA)."""
 
     def __post_init__(self) -> None:
         """Validate ranges."""
@@ -171,6 +175,8 @@ class GnssPosition:
         _check_range("num_sats", self.num_sats, 0, 255)
         _check_optional_range("hdop", self.hdop, 0.0, 100.0)
         _check_optional_range("fix_time_s", self.fix_time_s, 0.0, 86401.0)
+        _check_optional_range("h_acc_m", self.h_acc_m, 0.0, 1.0e7)
+        _check_optional_range("v_acc_m", self.v_acc_m, 0.0, 1.0e7)
 
 
 @dataclass(frozen=True, slots=True)
@@ -186,6 +192,8 @@ class GnssVelocity:
     """North component, where the protocol gives components (NAV-PVT); else None."""
     vel_e_mps: float | None
     """East component, where the protocol gives components (NAV-PVT); else None."""
+    speed_acc_mps: float | None = None
+    """Speed accuracy estimate (NAV-PVT sAcc); None where the protocol has none."""
 
     def __post_init__(self) -> None:
         """Validate ranges."""
@@ -195,6 +203,7 @@ class GnssVelocity:
         _check_angle("cog_rad", self.cog_rad)
         _check_optional_range("vel_n_mps", self.vel_n_mps, -SPEED_MAX_MPS, SPEED_MAX_MPS)
         _check_optional_range("vel_e_mps", self.vel_e_mps, -SPEED_MAX_MPS, SPEED_MAX_MPS)
+        _check_optional_range("speed_acc_mps", self.speed_acc_mps, 0.0, 1.0e5)
 
 
 @dataclass(frozen=True, slots=True)

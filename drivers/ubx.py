@@ -61,6 +61,8 @@ def _decode_nav_pvt(msg: UBXMessage, t: float, receiver: str) -> list[GnssMessag
         num_sats=int(msg.numSV),
         hdop=None,
         fix_time_s=fix_time,
+        h_acc_m=msg.hAcc / 1000.0,
+        v_acc_m=msg.vAcc / 1000.0,
     )
     velocity = GnssVelocity(
         t=t,
@@ -69,6 +71,7 @@ def _decode_nav_pvt(msg: UBXMessage, t: float, receiver: str) -> list[GnssMessag
         cog_rad=angle_from_deg(float(msg.headMot), "headMot"),
         vel_n_mps=msg.velN / 1000.0,
         vel_e_mps=msg.velE / 1000.0,
+        speed_acc_mps=msg.sAcc / 1000.0,
     )
     return [position, velocity]
 
@@ -133,6 +136,7 @@ def encode_nav_pvt(
     itow_ms: int = 0,
     h_acc_m: float = 0.02,
     v_acc_m: float = 0.03,
+    s_acc_mps: float = 0.05,
     pdop: float = 1.0,
 ) -> bytes:
     """Build a NAV-PVT frame with pyubx2; quality NONE gives a no-fix report."""
@@ -165,6 +169,7 @@ def encode_nav_pvt(
         hMSL=round(alt_m * 1000.0),
         hAcc=round(h_acc_m * 1000.0),
         vAcc=round(v_acc_m * 1000.0),
+        sAcc=round(s_acc_mps * 1000.0),
         velN=round(vel_n_mps * 1000.0),
         velE=round(vel_e_mps * 1000.0),
         velD=round(vel_d_mps * 1000.0),

@@ -140,3 +140,33 @@ def test_mavproxy_shows_and_sets_integer_parameters(
     assert re.search(r"MPC_NP\s+12(\.0)?\b", mp.expect(r"MPC_NP\s"))
     assert not any("Failed to set" in line or "e-4" in line for line in mp.transcript), \
         mp.transcript
+
+
+QUIET_S = 60.0
+
+
+def test_mavproxy_prints_no_repeating_warning_over_a_minute(
+        mavproxy: tuple[LinkThread, MavProxy]) -> None:
+    """Over 60 s (MAVProxy's own clock: a real minute) no line MAVProxy prints comes back.
+
+    MAVProxy asks for the home position every few seconds until it has one and prints
+    every refused command's ack; a vehicle that leaves something unanswered shows here as
+    the same line, again and again.
+    """
+    _, mp = mavproxy
+    mp.expect(r"online system 1")
+    deadline = time.monotonic() + QUIET_S
+    while (left := deadline - time.monotonic()) > 0:
+        try:
+            mp.transcript.append(mp.lines.get(timeout=left))
+        except queue.Empty:
+            break
+    counts: dict[str, int] = {}
+    for line in mp.transcript:
+        key = re.sub(r"\d+", "#", line.strip())  # the same message with other numbers
+        if key:
+            counts[key] = counts.get(key, 0) + 1
+    repeated = {k: n for k, n in counts.items() if n >= 3}
+    assert not repeated, (repeated, mp.transcript[-40:])
+    mp.send("status HOME_POSITION")  # MAVProxy has the home it kept asking for
+    mp.expect(r"HOME_POSITION \{.*latitude : 634400000")

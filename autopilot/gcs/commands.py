@@ -127,6 +127,7 @@ class CommandHandler:
             mavlink.MAV_CMD_REQUEST_MESSAGE: self._request_message,
             mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._request_capabilities,
             mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION: self._request_protocol_version,
+            mavlink.MAV_CMD_GET_HOME_POSITION: self._get_home_position,
         }
 
     @property
@@ -248,6 +249,17 @@ class CommandHandler:
         msgs = self.ctx.request_message(channel, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, ())
         return Outcome(mavlink.MAV_RESULT_ACCEPTED, follow_up=msgs or [])
 
+
+    def _get_home_position(self, channel: Channel, cmd: Command) -> Outcome:
+        """MAV_CMD_GET_HOME_POSITION: ACCEPTED and HOME_POSITION; FAILED before home is set.
+
+        ArduPilot answers FAILED while it has no home (GCS_Common.cpp); MAVProxy asks every
+        few seconds until it has one.
+        """
+        msgs = self.ctx.request_message(channel, mavlink.MAVLINK_MSG_ID_HOME_POSITION, ())
+        if not msgs:
+            return Outcome(mavlink.MAV_RESULT_FAILED)
+        return Outcome(mavlink.MAV_RESULT_ACCEPTED, follow_up=msgs)
 
     def _request_protocol_version(self, channel: Channel, cmd: Command) -> Outcome:
         """MAV_CMD_REQUEST_PROTOCOL_VERSION (deprecated for REQUEST_MESSAGE 300)."""

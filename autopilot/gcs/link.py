@@ -570,10 +570,7 @@ class GcsLink:
             return [mavlink.MAVLink_available_modes_monitor_message(seq=0)]
         if msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
             self._update_home()
-            if self.home is None:
-                return None
-            since_boot_us = int(max(0.0, self._now() - self._boot_s) * 1e6)
-            return [streams.home_position(*self.home, since_boot_us)]
+            return self.home_messages() or None
         stream = streams.STREAM_BY_ID.get(msg_id)
         if stream is None:
             return None
@@ -586,7 +583,7 @@ class GcsLink:
         stream = streams.STREAM_BY_ID.get(msg_id)
         if stream is None:
             return False, f"message {msg_id} is not streamed"
-        if stream.param is None:
+        if stream.msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
             return False, "HEARTBEAT is fixed at 1 Hz"
         hz = streams.interval_to_hz(interval_us)
         for ch in self.channels if all_channels else [channel]:
@@ -607,15 +604,27 @@ class GcsLink:
     # --- periodic work ---------------------------------------------------------------
 
     def _snapshot(self) -> streams.Snapshot:
-        return streams.snapshot(self.vehicle, self._now(), self._boot_s)
+        return streams.snapshot(self.vehicle, self._now(), self._boot_s, self.home)
+
+    def home_messages(self) -> list[Message]:
+        """HOME_POSITION for the current home ([] while it is not set)."""
+        return streams.home_position_stream(self._snapshot())
 
     def _update_home(self, armed_now: bool = False) -> None:
-        """Set home at the first valid position and at every arming (ArduPilot's rule)."""
+        """Set home at the first valid position and at every arming (ArduPilot's rule).
+
+        A new home is announced to every ground station at once.
+        """
         if self.home is not None and not armed_now:
             return
         t = self.vehicle.telemetry()
         if math.isfinite(t.lat_deg) and math.isfinite(t.lon_deg):
-            self.home = (t.lat_deg, t.lon_deg, t.alt_m if math.isfinite(t.alt_m) else 0.0)
+            home = (t.lat_deg, t.lon_deg, t.alt_m if math.isfinite(t.alt_m) else 0.0)
+            changed = home != self.home
+            self.home = home
+            if changed and self.channels:
+                for m in self.home_messages():
+                    self.broadcast(m)
 
     def _emit_state_if_changed(self) -> None:
         """Send HEARTBEAT and CURRENT_MODE at once when armed state or mode changed."""

@@ -31,6 +31,8 @@ class Snapshot:
     custom_mode: int
     time_boot_ms: int
     time_usec: int
+    home: tuple[float, float, float] | None = None
+    """(lat, lon, alt) of home once it is set (HOME_POSITION), else None."""
 
 
 Builder = Callable[[Snapshot], list[Message]]
@@ -171,6 +173,9 @@ def _gps_fields(g: GnssReceiver) -> dict[str, int]:
         "vel": _u16(g.speed_mps, 100.0), "cog": _cdeg360(g.course_rad),
         "satellites_visible": _clamp_int(g.satellites, 0, 255),
         "h_acc": _u32_mm(g.h_acc_m), "v_acc": _u32_mm(g.v_acc_m),
+        "vel_acc": _u32_mm(g.vel_acc_mps),
+        "hdg_acc": 0 if not math.isfinite(g.yaw_acc_rad) else _clamp_int(
+            math.degrees(g.yaw_acc_rad) * 1e5, 0, 2**32 - 1),
         # GPS yaw: 0 = not available, 36000 = north.
         "yaw": 0 if not math.isfinite(g.yaw_rad) else (_cdeg360(g.yaw_rad) or 36000),
     }
@@ -279,11 +284,12 @@ def named_value_floats(s: Snapshot) -> list[Message]:
 
 
 def adsb_vehicle(s: Snapshot) -> list[Message]:
-    """ADSB_VEHICLE: the target on the ground station's map (nothing while it is invalid)."""
+    """ADSB_VEHICLE: the target on the map as a surface vehicle (nothing while it is invalid)."""
     tgt = s.telemetry.target
     if not (tgt.valid and math.isfinite(tgt.lat_deg) and math.isfinite(tgt.lon_deg)):
         return []
-    flags = mavlink.ADSB_FLAGS_VALID_COORDS | mavlink.ADSB_FLAGS_VALID_ALTITUDE
+    # No VALID_ALTITUDE: a ship has no altitude to report.
+    flags = mavlink.ADSB_FLAGS_VALID_COORDS
     if math.isfinite(tgt.heading_rad):
         flags |= mavlink.ADSB_FLAGS_VALID_HEADING
     if math.isfinite(tgt.speed_mps):
@@ -321,6 +327,13 @@ def ais_vessel(s: Snapshot) -> list[Message]:
         tslc=_clamp_int(_finite(tgt.age_s), 0, 65535), flags=flags)]
 
 
+def home_position_stream(s: Snapshot) -> list[Message]:
+    """HOME_POSITION once home is set (nothing before)."""
+    if s.home is None:
+        return []
+    return [home_position(*s.home, s.time_usec)]
+
+
 def current_mode(s: Snapshot) -> list[Message]:
     """CURRENT_MODE (standard-modes protocol): our modes are all non-standard."""
     return [mavlink.MAVLink_current_mode_message(
@@ -329,6 +342,8 @@ def current_mode(s: Snapshot) -> list[Message]:
 
 
 HEARTBEAT_HZ = 1.0
+HOME_POSITION_HZ = 0.2
+"""HOME_POSITION's fixed default rate (SET_MESSAGE_INTERVAL changes it); also sent on change."""
 
 STREAMS: tuple[Stream, ...] = (
     Stream(mavlink.MAVLINK_MSG_ID_HEARTBEAT, None, HEARTBEAT_HZ, heartbeat),
@@ -346,6 +361,7 @@ STREAMS: tuple[Stream, ...] = (
     Stream(mavlink.MAVLINK_MSG_ID_ADSB_VEHICLE, "SR_ADSB", 0.0, adsb_vehicle),
     Stream(mavlink.MAVLINK_MSG_ID_AIS_VESSEL, "SR_AIS", 0.0, ais_vessel),
     Stream(mavlink.MAVLINK_MSG_ID_CURRENT_MODE, "SR_CURR_MODE", 0.0, current_mode),
+    Stream(mavlink.MAVLINK_MSG_ID_HOME_POSITION, None, HOME_POSITION_HZ, home_position_stream),
 )
 STREAM_BY_ID: dict[int, Stream] = {s.msg_id: s for s in STREAMS}
 
@@ -424,12 +440,14 @@ def home_position(lat_deg: float, lon_deg: float, alt_m: float, time_usec: int) 
         time_usec=time_usec)
 
 
-def snapshot(vehicle: Vehicle, now_s: float, boot_s: float) -> Snapshot:
+def snapshot(vehicle: Vehicle, now_s: float, boot_s: float,
+             home: tuple[float, float, float] | None = None) -> Snapshot:
     """Sample the vehicle once for this tick's messages."""
     since_boot = max(0.0, now_s - boot_s)
     return Snapshot(telemetry=vehicle.telemetry(), armed=bool(vehicle.armed),
                     custom_mode=int(vehicle.custom_mode),
-                    time_boot_ms=int(since_boot * 1000.0), time_usec=int(since_boot * 1e6))
+                    time_boot_ms=int(since_boot * 1000.0), time_usec=int(since_boot * 1e6),
+                    home=home)
 
 
 # --- scheduling ------------------------------------------------------------------------

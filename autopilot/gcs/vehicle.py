@@ -61,8 +61,12 @@ class GnssReceiver:
     """Speed over ground."""
     course_rad: float = NAN
     """Course over ground, clockwise from true north."""
+    vel_acc_mps: float = NAN
+    """Speed uncertainty."""
     yaw_rad: float = NAN
-    """Heading from a moving-baseline (dual-antenna) solution, if this receiver makes one."""
+    """The vessel's heading from the dual-antenna (moving-baseline) solution, if there is one."""
+    yaw_acc_rad: float = NAN
+    """Uncertainty of `yaw_rad`."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -278,7 +278,8 @@ class GnssReceiverSim:
                                       alt_m=truth.alt_m, quality=q, num_sats=_SATS[q],
                                       vel_n_mps=vn, vel_e_mps=ve, fix_time_s=fix_time,
                                       itow_ms=self._itow_ms(t_s), h_acc_m=sigma,
-                                      v_acc_m=sigma * self.noise.vertical_factor))
+                                      v_acc_m=sigma * self.noise.vertical_factor,
+                                      s_acc_mps=sv))
         if self.heading == "relposned":
             out.append(self._relposned(t_s, q, float(w[5])))
         return b"".join(out)
