@@ -515,3 +515,34 @@ def test_junk_datagrams_do_not_become_ground_stations(server: LinkThread) -> Non
         with pytest.raises(TimeoutError):
             s.recvfrom(1024)
     assert server.call(lambda: len(server.link.channels)) == 0
+
+
+def test_tlog_has_one_record_per_message_with_three_ground_stations(tmp_path: Path) -> None:
+    """Three stations each get every stream and broadcast; the tlog records each message once."""
+    path = tmp_path / "run.tlog"
+    with LinkThread(tlog_path=path) as s:
+        clients = [GcsClient(s.port, sysid=250 + i) for i in range(3)]
+        for c in clients:
+            c.heartbeat()
+        for c in clients:
+            c.wait("HEARTBEAT", cond=lambda m: m.get_srcSystem() == 1)
+        s.call(lambda: s.link.send_statustext(mavlink.MAV_SEVERITY_INFO, "Three of you"))
+        clients[0].mav.param_set_send(1, 1, b"TRK_D1", 480.0, mavlink.MAV_PARAM_TYPE_REAL32)
+        for c in clients:  # the text and the new value are broadcast to all three
+            assert c.wait("STATUSTEXT", cond=lambda m: m.text == "Three of you")
+            assert c.wait("PARAM_VALUE", cond=lambda m: m.param_id == "TRK_D1").param_value \
+                == pytest.approx(480.0)
+        for c in clients:
+            c.drain(1.0)
+        received = [c.mav.total_packets_received for c in clients]
+        for c in clients:
+            c.close()
+    records = read_tlog(path)
+    mine = [m for m in records if m.get_srcSystem() == 1]
+    assert sum(m.get_type() == "STATUSTEXT" and m.text == "Three of you" for m in mine) == 1
+    assert sum(m.get_type() == "PARAM_VALUE" and m.param_id == "TRK_D1" for m in mine) == 1
+    assert sum(m.get_type() == "PARAM_SET" for m in records) == 1  # the one received
+    # Every station received about as much as the log holds, not a third of it.
+    assert min(received) > 30
+    assert max(received) - 5 <= len(mine) <= max(received) + 40, (len(mine), received)
+    assert sum(m.get_type() == "HEARTBEAT" and m.get_srcSystem() >= 250 for m in records) == 3

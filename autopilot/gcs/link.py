@@ -351,9 +351,10 @@ class GcsLink:
             self.channels.remove(ch)
 
     def broadcast(self, msg: Message) -> None:
-        """Send a message on every channel."""
+        """Send a message on every channel; the telemetry log records it once."""
+        logged = False
         for ch in list(self.channels):
-            ch.send(msg)
+            logged = ch.send(msg, log=not logged) or logged
 
     # --- announcements ---------------------------------------------------------------
 
@@ -666,6 +667,7 @@ class GcsLink:
             return
         snap = self._snapshot()
         built: dict[int, list[Message]] = {}
+        logged: set[int] = set()  # id() of the built messages already in the telemetry log
         for ch, ds in due:
             for stream in ds:
                 if stream.msg_id not in built:
@@ -676,7 +678,8 @@ class GcsLink:
                         self._log_limited(f"build:{stream.msg_id}", "gcs_build_failed",
                                           msg_id=stream.msg_id, exc_info=True)
                 for m in built[stream.msg_id]:
-                    ch.send_telemetry(m)
+                    if ch.send_telemetry(m, log=id(m) not in logged):
+                        logged.add(id(m))
 
     async def _housekeeping_loop(self) -> None:
         """Forget silent UDP peers; persist the signing timestamp every 30 s."""

@@ -7,8 +7,9 @@ buffer), its own stream rates and its own send path. A `udpin` endpoint learns a
 sending address; `tcpin` makes one per connection; the others have one.
 
 Every channel shares the vehicle's `Signing` state (one replay table for all links) and the
-telemetry log. Sending never blocks: a stream transport whose buffer is full drops telemetry
-rather than queueing it (`Channel.congested`).
+telemetry log. A message sent to several channels is logged once, as the first channel that
+sends it packs it (`send(msg, log=False)` on the others). Sending never blocks: a stream
+transport whose buffer is full drops telemetry rather than queueing it (`Channel.congested`).
 """
 
 from __future__ import annotations
@@ -132,6 +133,7 @@ class Channel:
         """msg id -> Hz set by SET_MESSAGE_INTERVAL on this channel (0 = off)."""
         self.next_due: dict[int, float] = {}
         self.interval_used: dict[int, float] = {}
+        self._log_this = True
 
     def __repr__(self) -> str:
         """The channel's name."""
@@ -150,27 +152,36 @@ class Channel:
                 self._tlog.write(bytes(msg.get_msgbuf()))
             self._on_message(self, msg)
 
-    def send(self, msg: Message) -> None:
-        """Pack (and sign) a message with this channel's sequence number and send it."""
-        if self.closed:
-            return
-        self.mav.send(msg)
-        self.tx_packets += 1
+    def send(self, msg: Message, log: bool = True) -> bool:
+        """Pack (and sign) a message with this channel's sequence number and send it.
 
-    def send_telemetry(self, msg: Message) -> None:
+        `log` False: the same message has already gone into the telemetry log from another
+        channel. True if it was sent (and, with `log`, logged).
+        """
+        if self.closed:
+            return False
+        self._log_this = log
+        try:
+            self.mav.send(msg)
+        finally:
+            self._log_this = True
+        self.tx_packets += 1
+        return True
+
+    def send_telemetry(self, msg: Message, log: bool = True) -> bool:
         """Send a stream message unless the transport is backed up (then count a drop)."""
         if self.congested():
             self.tx_dropped += 1
-            return
-        self.send(msg)
+            return False
+        return self.send(msg, log)
 
     def congested(self) -> bool:
         """True when the transport's send buffer is above its limit."""
         return self._congested() if self._congested is not None else False
 
     def write_packet(self, packet: bytes) -> None:
-        """Write one packed packet to the transport and the telemetry log."""
-        if self._tlog is not None:
+        """Write one packed packet to the transport and (unless logged already) the tlog."""
+        if self._tlog is not None and self._log_this:
             self._tlog.write(packet)
         try:
             self._write(packet)
