@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Iterator
 from pathlib import Path
@@ -545,4 +546,6 @@ def test_tlog_has_one_record_per_message_with_three_ground_stations(tmp_path: Pa
     # Every station received about as much as the log holds, not a third of it.
     assert min(received) > 30
     assert max(received) - 5 <= len(mine) <= max(received) + 40, (len(mine), received)
+    beats = [m._timestamp for m in mine if m.get_type() == "HEARTBEAT"]
+    assert len(beats) >= 3 and min(b - a for a, b in itertools.pairwise(beats)) > 0.5, beats
     assert sum(m.get_type() == "HEARTBEAT" and m.get_srcSystem() >= 250 for m in records) == 3

@@ -471,6 +471,12 @@ def interval_to_hz(interval_us: float) -> float | None:
     return min(MAX_RATE_HZ, 1e6 / interval_us)
 
 
+def _next_grid(now: float, interval: float, inclusive: bool) -> float:
+    """The first multiple of `interval` at or after (inclusive) or after `now`."""
+    k = math.ceil(now / interval - 1e-9) if inclusive else math.floor(now / interval + 1e-9) + 1
+    return k * interval
+
+
 def due_streams(next_due: dict[int, float], interval_used: dict[int, float],
                 overrides: dict[int, float], params: ParamStore, now: float) -> list[Stream]:
     """The streams a channel must send now; advances their next-due times."""
@@ -484,13 +490,16 @@ def due_streams(next_due: dict[int, float], interval_used: dict[int, float],
         interval = 1.0 / min(hz, MAX_RATE_HZ)
         due = next_due.get(stream.msg_id)
         if due is None or interval_used.get(stream.msg_id) != interval:
-            # New or re-rated stream: start now unless it was due sooner anyway.
-            due = now if due is None else min(due, now + interval)
+            # New or re-rated stream: from the next point of the rate's common time grid
+            # (multiples of the interval), so every channel at this rate is due in the same
+            # tick and gets the same message, logged once.
+            grid = _next_grid(now, interval, inclusive=True)
+            due = grid if due is None else min(due, grid)
             interval_used[stream.msg_id] = interval
         if now + 1e-9 >= due:
             out.append(stream)
             due += interval
             if due <= now:  # fell behind (slow loop): do not burst to catch up
-                due = now + interval
+                due = _next_grid(now, interval, inclusive=False)
         next_due[stream.msg_id] = due
     return out
