@@ -185,6 +185,20 @@ class AsyncioByteStream(ByteStream):
         except OSError as exc:
             raise TransportError(f"{self.name}: write failed: {exc}") from exc
 
+    def write_nowait(self, data: bytes) -> None:
+        """Queue ``data`` without waiting (for callers that must not block; see `buffered_bytes`).
+
+        Raises `TransportError` on a closed stream, as `write` does.
+        """
+        if self._closed or self._writer.is_closing():
+            raise TransportError(f"{self.name}: write on a closed stream")
+        self._writer.write(data)
+
+    @property
+    def buffered_bytes(self) -> int:
+        """Bytes queued in the transport and not yet sent."""
+        return self._writer.transport.get_write_buffer_size()
+
     async def aclose(self) -> None:
         """Close the transport and wait (bounded) until it has released the device/socket."""
         if self._closed:

@@ -49,7 +49,8 @@ def test_endpoint_strings_parse(text: str, expected: LinkEndpoint) -> None:
 
 
 @pytest.mark.parametrize("text", ["", "udpin", "udpin:14550", "ftp:host:1", "udpout:h:0",
-                                  "tcp:host:port", "udpin:h:70000", "serial:", "serial:/d:fast"])
+                                  "tcp:host:port", "udpin:h:70000", "serial:",
+                                  "serial:/d?baud=fast", "serial:/d:1", "memory:x"])
 def test_bad_endpoint_strings_say_what_is_wrong(text: str) -> None:
     """A bad endpoint string raises EndpointError quoting it."""
     with pytest.raises(EndpointError, match="endpoint"):

@@ -24,6 +24,14 @@ import structlog
 
 from autopilot.gcs.signing import Signing, SigningMAVLink
 from autopilot.gcs.tlog import TlogWriter
+from drivers.errors import BadUrlError
+from drivers.transport import (
+    AsyncioByteStream,
+    ByteStream,
+    ReconnectingLink,
+    open_stream,
+    parse_url,
+)
 
 log = structlog.get_logger(__name__)
 
@@ -37,13 +45,20 @@ _ALIASES: dict[str, EndpointKind] = {
     "udpin": "udpin", "udp": "udpin", "udpout": "udpout", "tcpin": "tcpin", "tcp": "tcp",
     "serial": "serial",
 }
-RECONNECT_S = 2.0
+RADIO_BAUD = 57600
+"""A serial ground-station link without a baud rate: a SiK telemetry radio's default."""
 STREAM_BUFFER_LIMIT = 32 * 1024
 """Bytes queued on a TCP/serial transport above which telemetry is dropped."""
 
 
 class EndpointError(ValueError):
     """An endpoint string that cannot be used; the message quotes it and the rule."""
+
+
+def _explicit_baud(text: str) -> bool:
+    """True if a serial endpoint string names its baud rate (`:N` or `?baud=N`)."""
+    rest = text.strip().removeprefix("serial:")
+    return "?baud=" in rest or rest.rpartition(":")[2].isdigit()
 
 
 @dataclass(frozen=True, slots=True)
@@ -58,33 +73,33 @@ class LinkEndpoint:
 
     @classmethod
     def parse(cls, text: str) -> LinkEndpoint:
-        """Parse `udpin:H:P`, `udpout:H:P`, `tcpin:H:P`, `tcp:H:P` or `serial:DEV[:BAUD]`."""
-        head, sep, rest = text.strip().partition(":")
-        kind = _ALIASES.get(head.lower())
-        if not sep or kind is None:
-            raise EndpointError(
-                f"endpoint {text!r}: expected udpin:, udpout:, tcpin:, tcp: or serial:")
+        """Parse a ground-station endpoint with the devices' URL grammar (drivers.transport).
+
+        `udpin:H:P` (or `udp:`), `udpout:H:P`, `tcpin:H:P`, `tcp:H:P`, `serial:DEV[:BAUD]`
+        (or `?baud=N`); `[v6]:P` hosts; an empty listening host binds all. One difference:
+        a serial link without a baud rate is a telemetry radio, so 57600 (SiK's default)
+        rather than the devices' 115200.
+        """
+        try:
+            url = parse_url(text)
+        except BadUrlError as exc:
+            raise EndpointError("endpoint " + str(exc).removeprefix("bad transport URL ")) \
+                from None
+        kind = _ALIASES.get(url.scheme)
+        if kind is None:
+            raise EndpointError(f"endpoint {text!r}: {url.scheme}: is for devices; a ground "
+                                "station needs udpin:, udpout:, tcpin:, tcp: or serial:")
         if kind == "serial":
-            device, _, baud = rest.rpartition(":") if rest.count(":") else (rest, "", "")
-            if not device:
-                device, baud = rest, ""
-            if not device:
-                raise EndpointError(f"endpoint {text!r}: serial needs a device path")
-            if baud and not baud.isdigit():
-                raise EndpointError(f"endpoint {text!r}: baud rate must be an integer")
-            return cls(kind, device=device, baud=int(baud) if baud else 57600)
-        host, _, port = rest.rpartition(":")
-        if not host or not port.isdigit() or not 0 <= int(port) <= 65535:
-            raise EndpointError(f"endpoint {text!r}: expected {head}:HOST:PORT (port 0..65535)")
-        if kind in ("udpout", "tcp") and int(port) == 0:
-            raise EndpointError(f"endpoint {text!r}: a peer's port cannot be 0")
-        return cls(kind, host=host, port=int(port))
+            baud = url.baud if _explicit_baud(text) else RADIO_BAUD
+            return cls(kind, device=url.path, baud=baud)
+        return cls(kind, host=url.host, port=url.port)
 
     def __str__(self) -> str:
         """The endpoint in the string form `parse` reads."""
         if self.kind == "serial":
             return f"serial:{self.device}:{self.baud}"
-        return f"{self.kind}:{self.host}:{self.port}"
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        return f"{self.kind}:{host}:{self.port}"
 
 
 class _Sink:
@@ -453,40 +468,47 @@ class TcpListenEndpoint(_StreamEndpoint):
         super().close()
 
 
-class _ReconnectingEndpoint(_StreamEndpoint):
-    """A single outgoing byte stream, reopened every RECONNECT_S after it fails."""
+class ReconnectingEndpoint(Endpoint):
+    """`tcp:HOST:PORT` or `serial:DEVICE:BAUD`: one outgoing byte stream, kept open.
 
-    async def _connect(self) -> tuple[asyncio.StreamReader, asyncio.StreamWriter]:
-        raise NotImplementedError
+    The stream and its reconnect policy are the devices' (drivers.transport: `open_stream`
+    and `ReconnectingLink`, back-off 0.5 s doubling to 5 s, reset once data flowed); each
+    connection is one channel, dropped when the stream goes down.
+    """
+
+    def __init__(self, spec: LinkEndpoint, host: ChannelHost) -> None:
+        super().__init__(spec, host)
+        self._stream: AsyncioByteStream | None = None
+        self._channel: Channel | None = None
+        self.link = ReconnectingLink(self._open, self._on_data, name=str(spec),
+                                     on_state=self._on_state)
+
+    async def _open(self) -> ByteStream:
+        stream = await open_stream(str(self.spec))
+        if isinstance(stream, AsyncioByteStream):
+            self._stream = stream
+        return stream
+
+    def _on_state(self, up: bool) -> None:
+        if up and self._stream is not None:
+            stream = self._stream
+            self._channel = self._add(str(self.spec), stream.write_nowait,
+                                      lambda: stream.buffered_bytes > STREAM_BUFFER_LIMIT)
+            log.info("gcs_stream_open", channel=str(self.spec))
+        elif not up:
+            if self._channel is not None:
+                self._drop(self._channel)
+                log.info("gcs_stream_closed", channel=str(self.spec),
+                         error=self.link.last_error)
+            self._channel, self._stream = None, None
+
+    def _on_data(self, data: bytes, t: float) -> None:
+        if self._channel is not None:
+            self._channel.feed(data, t)
 
     async def serve(self) -> None:
-        """Connect, pump until the stream ends, wait, repeat."""
-        while True:
-            try:
-                reader, writer = await self._connect()
-            except (OSError, ValueError) as exc:
-                log.info("gcs_connect_failed", endpoint=str(self.spec), error=str(exc))
-            else:
-                await self._pump(str(self.spec), reader, writer)
-            await asyncio.sleep(RECONNECT_S)
-
-
-class TcpClientEndpoint(_ReconnectingEndpoint):
-    """`tcp:HOST:PORT`: connect out to a ground station (or a MAVLink router)."""
-
-    async def _connect(self) -> tuple[asyncio.StreamReader, asyncio.StreamWriter]:
-        return await asyncio.open_connection(self.spec.host, self.spec.port)
-
-
-class SerialEndpoint(_ReconnectingEndpoint):
-    """`serial:DEVICE:BAUD`: a telemetry radio on a serial port."""
-
-    async def _connect(self) -> tuple[asyncio.StreamReader, asyncio.StreamWriter]:
-        import serial_asyncio_fast  # imported here: only serial links need it
-
-        reader, writer = await serial_asyncio_fast.open_serial_connection(
-            url=self.spec.device, baudrate=self.spec.baud)
-        return reader, writer
+        """Connect, pump, reconnect after the back-off, until cancelled."""
+        await self.link.run()
 
 
 def make_endpoint(spec: LinkEndpoint, host: ChannelHost, max_udp_peers: int = 8) -> Endpoint:
@@ -497,6 +519,4 @@ def make_endpoint(spec: LinkEndpoint, host: ChannelHost, max_udp_peers: int = 8)
         return UdpOutEndpoint(spec, host)
     if spec.kind == "tcpin":
         return TcpListenEndpoint(spec, host)
-    if spec.kind == "tcp":
-        return TcpClientEndpoint(spec, host)
-    return SerialEndpoint(spec, host)
+    return ReconnectingEndpoint(spec, host)
