@@ -10,6 +10,7 @@
 | `commands` | COMMAND_LONG/INT, SET_MODE, the (empty) mission protocol |
 | `signing` | key file, signing timestamp, which unsigned messages pass |
 | `tlog` | the `.tlog` writer |
+| `dialect`, `dialect_gen` | mavgen's MAVLink module for the standard XML, and its generator |
 
 Import from the modules (`from autopilot.gcs.link import GcsLink`); this file imports nothing,
 so `autopilot.gcs.vehicle` can be used without pulling in the sockets.
