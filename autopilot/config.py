@@ -1,7 +1,9 @@
 """The daemon's configuration: config.toml parsed once into a validated, frozen object.
 
-Every key is declared once here with its type and rule. A bad file is reported as one
-line per problem, each naming the key and the rule it breaks; nothing half-valid is used.
+Every key is declared once here with its type and rule, except the keys that seed a run-time
+parameter: their default, meaning and range are the parameter table's (autopilot/params.py),
+named here by `_param`. A bad file is reported as one line per problem, each naming the key
+and the rule it breaks; nothing half-valid is used.
 """
 
 from __future__ import annotations
@@ -11,6 +13,8 @@ import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, get_type_hints
+
+from autopilot.params import CONSTRAINTS, PARAMS, SPECS
 
 
 class ConfigError(ValueError):
@@ -30,6 +34,22 @@ def _rule(
 
 def _f(default: Any, **rule: Any) -> Any:
     return field(default=default, metadata=_rule(**rule))
+
+
+def _param(name: str, *, flag: bool = False) -> Any:
+    """A key that seeds parameter `name`: its default and meaning are the table's, and its
+    value is checked against the table's range (`_check_seeded_params`). A choice takes the
+    table's labels as its words; `flag` makes a 0/1 parameter a true/false key."""
+    spec = SPECS[name]
+    default: Any
+    if spec.labels:
+        default = spec.labels[int(spec.default)]
+    elif flag:
+        default = bool(spec.default)
+    else:
+        default = int(spec.default) if spec.kind == "int" else float(spec.default)
+    meta = _rule(choices=spec.labels or None, doc=spec.description) | {"param": name}
+    return field(default=default, metadata=meta)
 
 
 @dataclass(frozen=True)
@@ -83,7 +103,7 @@ class TargetConfig:
     url: str = _f("", doc="transport URL for ais/radar; mavlink uses the GCS links")
     mmsi: int = _f(0, ge=0, le=999_999_999, doc="AIS: MMSI to follow (0 = first seen)")
     radar_target: int = _f(0, ge=0, le=99, doc="radar: TTM target number (0 = first)")
-    follow_sysid: int = _f(0, ge=0, le=255, doc="mavlink: FOLL_SYSID (0 = first seen)")
+    follow_sysid: int = _param("FOLL_SYSID")
 
 
 @dataclass(frozen=True)
@@ -101,26 +121,26 @@ class ControlConfig:
 
     controller: str = _f("bompc", choices=("bompc", "pid"))
     period_s: float = _f(1.0, gt=0.0, le=10.0)
-    d1_m: float = _f(7.0, gt=0.0)
-    d2_m: float = _f(3.0, gt=0.0)
-    d_t_m_per_rad: float = _f(0.0, ge=0.0)
-    horizon_steps: int = _f(10, ge=1, le=100)
-    control_steps: int = _f(1, ge=1, le=100)
+    d1_m: float = _param("TRK_D1")
+    d2_m: float = _param("TRK_D2")
+    d_t_m_per_rad: float = _param("TRK_DT")
+    horizon_steps: int = _param("MPC_NP")
+    control_steps: int = _param("MPC_NC")
     solver: str = _f("daqp")
-    speed_max_mps: float = _f(math.inf, gt=0.0)
+    speed_max_mps: float = _param("SPD_MAX")
 
 
 @dataclass(frozen=True)
 class FailsafeConfig:
     """Failsafe timeouts and actions."""
 
-    gnss_timeout_s: float = _f(1.5, gt=0.0)
-    heading_timeout_s: float = _f(1.5, gt=0.0)
-    target_timeout_s: float = _f(10.0, gt=0.0)
-    actuator_timeout_s: float = _f(1.0, gt=0.0)
-    gcs_timeout_s: float = _f(10.0, gt=0.0)
-    gcs_action: str = _f("hold", choices=("none", "hold"))
-    resume_follow: bool = _f(False)
+    gnss_timeout_s: float = _param("FS_GNSS_TMO")
+    heading_timeout_s: float = _param("FS_HDG_TMO")
+    target_timeout_s: float = _param("FS_TGT_TMO")
+    actuator_timeout_s: float = _param("FS_ACT_TMO")
+    gcs_timeout_s: float = _param("FS_GCS_TMO")
+    gcs_action: str = _param("FS_GCS_ACT")
+    resume_follow: bool = _param("FS_RESUME", flag=True)
 
 
 @dataclass(frozen=True)
@@ -178,25 +198,21 @@ class Config:
 
 
 def param_seeds(cfg: Config) -> list[tuple[str, str, float]]:
-    """(config key, parameter name, value) for every parameter default config.toml seeds."""
-    c, f = cfg.control, cfg.failsafe
-    seeds: list[tuple[str, str, float]] = [
-        ("control.d1_m", "TRK_D1", c.d1_m),
-        ("control.d2_m", "TRK_D2", c.d2_m),
-        ("control.d_t_m_per_rad", "TRK_DT", c.d_t_m_per_rad),
-        ("control.horizon_steps", "MPC_NP", c.horizon_steps),
-        ("control.control_steps", "MPC_NC", c.control_steps),
-        ("target.follow_sysid", "FOLL_SYSID", cfg.target.follow_sysid),
-        ("failsafe.gnss_timeout_s", "FS_GNSS_TMO", f.gnss_timeout_s),
-        ("failsafe.heading_timeout_s", "FS_HDG_TMO", f.heading_timeout_s),
-        ("failsafe.target_timeout_s", "FS_TGT_TMO", f.target_timeout_s),
-        ("failsafe.actuator_timeout_s", "FS_ACT_TMO", f.actuator_timeout_s),
-        ("failsafe.gcs_timeout_s", "FS_GCS_TMO", f.gcs_timeout_s),
-        ("failsafe.gcs_action", "FS_GCS_ACT", 1 if f.gcs_action == "hold" else 0),
-        ("failsafe.resume_follow", "FS_RESUME", 1 if f.resume_follow else 0),
-    ]
-    if math.isfinite(c.speed_max_mps):  # the default, inf, leaves the table's SPD_MAX
-        seeds.append(("control.speed_max_mps", "SPD_MAX", c.speed_max_mps))
+    """(config key, parameter name, value) for every parameter a config key seeds.
+
+    The keys are the table's `config_key`s; a choice's word becomes its index, true/false 1/0.
+    """
+    seeds: list[tuple[str, str, float]] = []
+    for spec in PARAMS:
+        if not spec.config_key:
+            continue
+        section, key = spec.config_key.split(".")
+        value = getattr(getattr(cfg, section), key)
+        if spec.labels:
+            value = spec.labels.index(value)
+        elif isinstance(value, bool):
+            value = int(value)
+        seeds.append((spec.config_key, spec.name, value))
     return seeds
 
 
@@ -309,8 +325,6 @@ def _build(cls: type, table: Any, prefix: str, problems: list[str], where: str =
 
 def _check_params(table: Any, problems: list[str]) -> dict[str, float]:
     """[params]: known parameter names, numbers inside each parameter's range."""
-    from autopilot.params import PARAMS
-
     if not isinstance(table, dict):
         problems.append(f"params: must be a table (got {table!r})")
         return {}
@@ -367,12 +381,9 @@ def _check_seeded_params(cfg: Config, problems: list[str]) -> None:
     The config rules above are the loose, physical ones; the parameter table's are what the
     daemon enforces, so a config that validates must also give a usable ParamStore.
     """
-    from autopilot.params import CONSTRAINTS, PARAMS
-
-    specs = {s.name: s for s in PARAMS}
     all_in_range = True
     for key, name, value in param_seeds(cfg):
-        checked, why = specs[name].check(value)
+        checked, why = SPECS[name].check(value)
         if checked is None:
             problems.append(f"{key}: {why.removeprefix(f'{name}: ')} (parameter {name})")
             all_in_range = False

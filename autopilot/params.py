@@ -1,7 +1,10 @@
 """Every run-time tunable, declared once, and the store that validates, persists and serves them.
 
-The table `PARAMS` is the only place a tunable is declared: name (at most 16 characters, the
-MAVLink param_id limit), type, unit, range, default and description. The same table is served
+The table `PARAMS` is the only place a tunable is declared (as ArduPilot's AP_GROUPINFO): name
+(at most 16 characters, the MAVLink param_id limit), type, unit, range, default, description,
+the fields it drives and the config.toml key that seeds it. The consumers take their fields
+from it (`consumer_fields`), config.py takes those keys' defaults and ranges from it, and a
+test sets every parameter at run time and checks that its consumers see it. The same table is served
 over MAVLink (autopilot/gcs/params.py), shown by `autopilot params` (`format_table`), and
 persisted as JSON next to the config. The set of names and their order never change while the
 daemon runs, so a parameter's index is stable once a ground station has read the list.
@@ -10,6 +13,7 @@ daemon runs, so a parameter's index is stable once a ground station has read the
 from __future__ import annotations
 
 import contextlib
+import enum
 import json
 import math
 import os
@@ -17,7 +21,7 @@ import tempfile
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal, get_type_hints
 
 import structlog
 
@@ -37,9 +41,22 @@ class ParamError(ValueError):
     """A parameter declaration or default override that cannot be used; names the parameter."""
 
 
+CONSUMERS: dict[str, str] = {
+    "bompc": "mpc.bompc.BompcParams field (the BOMPC controller)",
+    "zone": "mpc.guidance.Zone field (either controller's tracking zone)",
+    "guidance": "mpc.guidance.GuidanceParams field (either controller's guidance)",
+    "failsafe": "autopilot.failsafes.Settings field",
+    "navigation": "autopilot.navigation.Navigator attribute",
+    "tracker": "autopilot.targets.TargetTracker attribute",
+    "link": "read by the ground-station link at every use (autopilot/gcs/link.py)",
+    "stream": "rate of the telemetry stream that names the parameter (autopilot/gcs/streams.py)",
+}
+"""Who a parameter drives: the part before the dot of each entry of `ParamSpec.drives`."""
+
+
 @dataclass(frozen=True, slots=True)
 class ParamSpec:
-    """One tunable: its name, type, unit, range, default and meaning."""
+    """One tunable: its name, type, unit, range, default, meaning and what it drives."""
 
     name: str
     kind: ParamKind
@@ -48,6 +65,12 @@ class ParamSpec:
     max: float
     default: float
     description: str
+    drives: tuple[str, ...] = ()
+    """The fields the value sets, each "consumer.field" (consumers: `CONSUMERS`)."""
+    config_key: str = ""
+    """The config.toml key that gives the default ("" if only [params] does)."""
+    labels: tuple[str, ...] = ()
+    """A choice: the config word for each integer value (value i is labels[i])."""
 
     def check(self, value: object) -> tuple[ParamValue | None, str]:
         """Return the value converted to this parameter's type, or None and why not."""
@@ -69,6 +92,10 @@ class ParamSpec:
             return None, f"{self.name}: {value:g} outside [{self.min:g}, {self.max:g}] {self.unit}"
         return value, ""
 
+    def fields(self, consumer: str) -> list[str]:
+        """The fields of `consumer` this parameter drives."""
+        return [d.partition(".")[2] for d in self.drives if d.partition(".")[0] == consumer]
+
 
 def _fits_float(value: int) -> bool:
     """True if the integer converts to a float (JSON and TOML integers may be far larger)."""
@@ -79,17 +106,19 @@ def _fits_float(value: int) -> bool:
     return True
 
 
-def _f(name: str, unit: str, lo: float, hi: float, default: float, description: str) -> ParamSpec:
-    return ParamSpec(name, "float", unit, lo, hi, default, description)
+def _f(name: str, unit: str, lo: float, hi: float, default: float, description: str,
+       *drives: str, config: str = "") -> ParamSpec:
+    return ParamSpec(name, "float", unit, lo, hi, default, description, drives, config)
 
 
-def _i(name: str, unit: str, lo: int, hi: int, default: int, description: str) -> ParamSpec:
-    return ParamSpec(name, "int", unit, lo, hi, default, description)
+def _i(name: str, unit: str, lo: int, hi: int, default: int, description: str,
+       *drives: str, config: str = "", labels: tuple[str, ...] = ()) -> ParamSpec:
+    return ParamSpec(name, "int", unit, lo, hi, default, description, drives, config, labels)
 
 
 def _sr(suffix: str, message: str, default_hz: float) -> ParamSpec:
     return _f("SR_" + suffix, "Hz", 0.0, 50.0, default_hz,
-              f"rate of {message} to each ground station (0 = off)")
+              f"rate of {message} to each ground station (0 = off)", "stream.rate_hz")
 
 
 _MPC = BompcParams()
@@ -98,44 +127,73 @@ _GUI = GuidanceParams()
 PARAMS: tuple[ParamSpec, ...] = (
     # BOMPC (Eq. 8, 10, 15, 17); defaults are mpc.bompc.BompcParams' (docs/decisions.md).
     # Weights act on normalised errors (D9): speed / service speed, n / n_max, δ / δ_max.
-    _f("MPC_Q1", "", 0.0, 1e6, _MPC.q1, "weight on the surge-speed error (Eq. 10)"),
-    _f("MPC_R1", "", 0.0, 1e6, _MPC.r1, "weight on the propeller speed (Eq. 10)"),
-    _f("MPC_Q2", "", 0.0, 1e6, _MPC.q2, "weight on the heading error (Eq. 17)"),
-    _f("MPC_R2", "", 0.0, 1e6, _MPC.r2, "weight on the rudder angle (Eq. 17)"),
-    _f("MPC_R1_MOVE", "", 0.0, 1e6, _MPC.r1_move, "weight on propeller changes (D14)"),
-    _f("MPC_R2_MOVE", "", 0.0, 1e6, _MPC.r2_move, "weight on rudder changes (D14)"),
-    _f("MPC_R1_TRAV", "", 0.0, 1e6, _MPC.r1_travel, "weight on propeller travel |dn| (D22)"),
-    _f("MPC_R2_TRAV", "", 0.0, 1e6, _MPC.r2_travel, "weight on rudder travel |d delta| (D22)"),
+    _f("MPC_Q1", "", 0.0, 1e6, _MPC.q1, "weight on the surge-speed error (Eq. 10)", "bompc.q1"),
+    _f("MPC_R1", "", 0.0, 1e6, _MPC.r1, "weight on the propeller speed (Eq. 10)", "bompc.r1"),
+    _f("MPC_Q2", "", 0.0, 1e6, _MPC.q2, "weight on the heading error (Eq. 17)", "bompc.q2"),
+    _f("MPC_R2", "", 0.0, 1e6, _MPC.r2, "weight on the rudder angle (Eq. 17)", "bompc.r2"),
+    _f("MPC_R1_MOVE", "", 0.0, 1e6, _MPC.r1_move, "weight on propeller changes (D14)",
+       "bompc.r1_move"),
+    _f("MPC_R2_MOVE", "", 0.0, 1e6, _MPC.r2_move, "weight on rudder changes (D14)",
+       "bompc.r2_move"),
+    _f("MPC_R1_TRAV", "", 0.0, 1e6, _MPC.r1_travel, "weight on propeller travel |dn| (D22)",
+       "bompc.r1_travel"),
+    _f("MPC_R2_TRAV", "", 0.0, 1e6, _MPC.r2_travel, "weight on rudder travel |d delta| (D22)",
+       "bompc.r2_travel"),
     _f("MPC_REG_TRAV", "", 0.0, 1e6, _MPC.regime_travel_weight,
-       "ahead/astern choice: weight on a plan's propeller travel (D20)"),
-    _f("MPC_QTERM", "", 0.0, 1e6, _MPC.q_terminal, "weight on the steady-speed error (D13)"),
-    _f("MPC_BIAS_K", "", 0.0, 1.0, _MPC.bias_gain, "surge-disturbance observer gain (D12)"),
-    _i("MPC_NP", "steps", 1, 100, _MPC.n_p, "prediction horizon N_P"),
-    _i("MPC_NC", "steps", 1, 100, _MPC.n_c, "control horizon N_C (at most N_P)"),
-    _f("MPC_HU", "", 0.0, 2.0, _MPC.h_u, "surge-prediction feedback gain h_u (Eq. 8)"),
-    _f("MPC_HPSI", "", 0.0, 2.0, _MPC.h_psi, "heading-prediction feedback gain h_psi (Eq. 15)"),
+       "ahead/astern choice: weight on a plan's propeller travel (D20)",
+       "bompc.regime_travel_weight"),
+    _f("MPC_QTERM", "", 0.0, 1e6, _MPC.q_terminal, "weight on the steady-speed error (D13)",
+       "bompc.q_terminal"),
+    _f("MPC_BIAS_K", "", 0.0, 1.0, _MPC.bias_gain, "surge-disturbance observer gain (D12)",
+       "bompc.bias_gain"),
+    _i("MPC_NP", "steps", 1, 100, _MPC.n_p, "prediction horizon N_P", "bompc.n_p",
+       config="control.horizon_steps"),
+    _i("MPC_NC", "steps", 1, 100, _MPC.n_c, "control horizon N_C (at most N_P)", "bompc.n_c",
+       config="control.control_steps"),
+    _f("MPC_HU", "", 0.0, 2.0, _MPC.h_u, "surge-prediction feedback gain h_u (Eq. 8)",
+       "bompc.h_u"),
+    _f("MPC_HPSI", "", 0.0, 2.0, _MPC.h_psi, "heading-prediction feedback gain h_psi (Eq. 15)",
+       "bompc.h_psi"),
     # Tracking zone (Eq. 3, corrected: d_b = (d1 + d2)/2 + d_T·|β_T|, clamped to [d2, d1]).
-    _f("TRK_D1", "m", 1.0, 20000.0, 500.0, "outer radius d1 of the tracking zone"),
-    _f("TRK_D2", "m", 0.5, 20000.0, 300.0, "inner radius d2 of the tracking zone (< d1)"),
-    _f("TRK_DT", "m/rad", 0.0, 10000.0, 0.0, "optimal-distance growth d_T per rad of beta_T"),
-    # Guidance (mpc.guidance.GuidanceParams).
-    _f("GUI_TAU_S", "s", 1.0, 600.0, 30.0, "time constant of the commanded range-error decay"),
-    _f("GUI_VCLOSE", "m/s", 0.0, 20.0, 3.0, "largest closing speed relative to the target's speed"),
-    _f("GUI_VTURN", "m/s", 0.0, 20.0, 3.0, "least desired speed with the target abaft the beam"),
-    _f("GUI_ASTERN_K", "", 0.0, 5.0, 0.0,
-       "heading bias towards the target's stern axis per rad of beta_T (0 = pure LOS)"),
-    _f("SPD_MAX", "m/s", 0.0, 30.0, 15.0, "largest speed through the water the guidance asks for"),
+    _f("TRK_D1", "m", 1.0, 20000.0, 500.0, "outer radius d1 of the tracking zone", "zone.d1_m",
+       config="control.d1_m"),
+    _f("TRK_D2", "m", 0.5, 20000.0, 300.0, "inner radius d2 of the tracking zone (< d1)",
+       "zone.d2_m", config="control.d2_m"),
+    _f("TRK_DT", "m/rad", 0.0, 10000.0, 0.0, "optimal-distance growth d_T per rad of beta_T",
+       "zone.d_t_m_per_rad", config="control.d_t_m_per_rad"),
+    # Guidance; defaults are mpc.guidance.GuidanceParams'.
+    _f("GUI_TAU_S", "s", 1.0, 600.0, _GUI.range_time_constant_s,
+       "time constant of the commanded range-error decay", "guidance.range_time_constant_s"),
+    _f("GUI_VCLOSE", "m/s", 0.0, 20.0, _GUI.closing_speed_max_mps,
+       "largest closing speed relative to the target's speed", "guidance.closing_speed_max_mps"),
+    _f("GUI_VTURN", "m/s", 0.0, 20.0, _GUI.turn_speed_mps,
+       "least desired speed with the target abaft the beam", "guidance.turn_speed_mps"),
+    _f("GUI_ASTERN_K", "", 0.0, 5.0, _GUI.astern_gain,
+       "heading bias towards the target's stern axis per rad of beta_T (0 = pure LOS)",
+       "guidance.astern_gain"),
+    _f("SPD_MAX", "m/s", 0.0, 30.0, _GUI.speed_max_mps,
+       "largest speed through the water the guidance asks for (DO_CHANGE_SPEED may lower it)",
+       "guidance.speed_max_mps", config="control.speed_max_mps"),
     # Follow target (ArduPilot FOLL_SYSID semantics).
     _i("FOLL_SYSID", "", 0, 255, 0,
-       "MAVLink system id of the target (0 = first seen, forgotten after 10 s silence)"),
+       "MAVLink system id of the target (0 = first seen, forgotten after 10 s silence)",
+       "link.follow_sysid", "tracker.follow_sysid", config="target.follow_sysid"),
     # Failsafes: condition -> timeout -> action.
-    _f("FS_GNSS_TMO", "s", 0.1, 60.0, 1.5, "own-ship position older than this raises GNSS"),
-    _f("FS_HDG_TMO", "s", 0.1, 60.0, 1.5, "own-ship heading older than this raises heading"),
-    _f("FS_TGT_TMO", "s", 0.5, 600.0, 10.0, "target track older than this raises target"),
-    _f("FS_ACT_TMO", "s", 0.1, 60.0, 1.0, "actuator feedback older than this raises actuator"),
-    _f("FS_GCS_TMO", "s", 1.0, 600.0, 10.0, "no ground-station heartbeat for this raises GCS"),
-    _i("FS_GCS_ACT", "", 0, 1, 1, "GCS failsafe action: 0 none, 1 HOLD"),
-    _i("FS_RESUME", "", 0, 1, 0, "1: resume FOLLOW once the failsafe that stopped it clears"),
+    _f("FS_GNSS_TMO", "s", 0.1, 60.0, 1.5, "own-ship position older than this raises GNSS",
+       "failsafe.gnss_timeout_s", "navigation.timeout_s", config="failsafe.gnss_timeout_s"),
+    _f("FS_HDG_TMO", "s", 0.1, 60.0, 1.5, "own-ship heading older than this raises heading",
+       "failsafe.heading_timeout_s", "navigation.heading_timeout_s",
+       config="failsafe.heading_timeout_s"),
+    _f("FS_TGT_TMO", "s", 0.5, 600.0, 10.0, "target track older than this raises target",
+       "failsafe.target_timeout_s", "tracker.lose_after_s", config="failsafe.target_timeout_s"),
+    _f("FS_ACT_TMO", "s", 0.1, 60.0, 1.0, "actuator feedback older than this raises actuator",
+       "failsafe.actuator_timeout_s", config="failsafe.actuator_timeout_s"),
+    _f("FS_GCS_TMO", "s", 1.0, 600.0, 10.0, "no ground-station heartbeat for this raises GCS",
+       "failsafe.gcs_timeout_s", "link.gcs_timeout_s", config="failsafe.gcs_timeout_s"),
+    _i("FS_GCS_ACT", "", 0, 1, 1, "GCS failsafe action: 0 none, 1 HOLD", "failsafe.gcs_action",
+       config="failsafe.gcs_action", labels=("none", "hold")),
+    _i("FS_RESUME", "", 0, 1, 0, "1: resume FOLLOW once the failsafe that stopped it clears",
+       "failsafe.resume_follow", config="failsafe.resume_follow"),
     # Telemetry stream rates (autopilot/gcs/streams.py); SET_MESSAGE_INTERVAL overrides per link.
     _sr("SYS_STATUS", "SYS_STATUS", 1.0),
     _sr("GPS_RAW", "GPS_RAW_INT (bow receiver)", 1.0),
@@ -150,6 +208,38 @@ PARAMS: tuple[ParamSpec, ...] = (
     _sr("AIS", "AIS_VESSEL (the target)", 0.0),
     _sr("CURR_MODE", "CURRENT_MODE", 1.0),
 )
+
+SPECS: dict[str, ParamSpec] = {s.name: s for s in PARAMS}
+"""The table by name."""
+
+
+def consumer_fields(consumer: str, values: Mapping[str, ParamValue],
+                    cls: type | None = None) -> dict[str, Any]:
+    """{field: value} for every field of `consumer` a parameter drives, from `values`.
+
+    With `cls` (the consumer's dataclass) each value takes the field's declared type: a bool
+    from 0/1, an enum member by its position (FS_GCS_ACT 0 is the first member), int or float.
+    """
+    hints = get_type_hints(cls) if cls is not None else {}
+    out: dict[str, Any] = {}
+    for spec in PARAMS:
+        for name in spec.fields(consumer):
+            out[name] = _as(hints.get(name), values[spec.name])
+    return out
+
+
+def _as(typ: Any, value: ParamValue) -> Any:
+    """A parameter's number as a field of type `typ` (None: the number itself)."""
+    if typ is bool:
+        return bool(value)
+    if isinstance(typ, type) and issubclass(typ, enum.Enum):
+        return list(typ)[int(value)]
+    if typ is int:
+        return int(value)
+    if typ is float:
+        return float(value)
+    return value
+
 
 Constraint = tuple[str, Callable[[Mapping[str, ParamValue]], bool], tuple[str, ...]]
 CONSTRAINTS: tuple[Constraint, ...] = (

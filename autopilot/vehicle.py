@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 from autopilot.config import Config
@@ -27,8 +27,8 @@ from autopilot.modes import (
     ModeNumber,
 )
 from autopilot.navigation import Navigator
-from autopilot.params import ParamStore
-from autopilot.targets import TargetTracker
+from autopilot.params import ParamStore, consumer_fields
+from autopilot.targets import TargetTracker, normalise_id
 from autopilot.topics import Topic
 from drivers.messages import (
     ActuatorFault,
@@ -81,10 +81,9 @@ class VehicleCore:
         self.params = params
         self._announce_cb = announce
         self.log = get_logger("vehicle")
-        fs = cfg.failsafe
-        self.nav = Navigator(cfg.gnss, timeout_s=fs.gnss_timeout_s,
-                             heading_timeout_s=fs.heading_timeout_s, origin=origin)
-        self.tracker = TargetTracker(cfg.target, lose_after_s=fs.target_timeout_s)
+        self.nav = Navigator(cfg.gnss, origin=origin)
+        self.tracker = TargetTracker(cfg.target)
+        self._apply_to_inputs()
         self.feedback: Topic[ActuatorFeedback] = Topic("actuator_feedback", 10.0)
         self.gcs_heartbeat: Topic[int] = Topic("gcs_heartbeat", 1.0)
         self.monitor = FailsafeMonitor()
@@ -95,11 +94,14 @@ class VehicleCore:
         self.n_rate_rps_s = min(vessel.n_rate_max_rps_s, cfg.actuators.n_rate_max_rps_s)
         self.rudder_rate_rad_s = min(vessel.rudder_rate_max_rad_s,
                                      math.radians(cfg.actuators.rudder_rate_max_deg_s))
-        self.speed_limit_mps = cfg.control.speed_max_mps
+        self.speed_limit_mps = math.inf
+        """DO_CHANGE_SPEED's cap below SPD_MAX (none until one is given)."""
         self._overrides = dict(controller_overrides or {})
         """BompcParams fields that are not parameters (a scenario's [controller.bompc])."""
         self.step_listeners: list[Callable[[StepReport], None]] = []
-        self.controller: Controller = self._build_controller()
+        self.controller: Controller = build_controller(
+            cfg.control.controller, vessel, self._zone(), self._guidance(),
+            **self._controller_fields())
         self._modes: dict[ModeNumber, Mode] = {
             ModeNumber.MANUAL: ManualMode(self.n_limit_rps, self.rudder_limit_rad,
                                           vessel.reverse_allowed),
@@ -138,43 +140,33 @@ class VehicleCore:
         return self.params.get(name)
 
     def _bompc_params(self) -> BompcParams:
+        """BOMPC's tunables: the MPC_* parameters over the scenario's overrides, and the limits."""
         base = replace(BompcParams(), **self._overrides) if self._overrides else BompcParams()
         return replace(
-            base,
-            q1=float(self._p("MPC_Q1")), r1=float(self._p("MPC_R1")),
-            q2=float(self._p("MPC_Q2")), r2=float(self._p("MPC_R2")),
-            r1_move=float(self._p("MPC_R1_MOVE")), r2_move=float(self._p("MPC_R2_MOVE")),
-            r1_travel=float(self._p("MPC_R1_TRAV")), r2_travel=float(self._p("MPC_R2_TRAV")),
-            regime_travel_weight=float(self._p("MPC_REG_TRAV")),
-            q_terminal=float(self._p("MPC_QTERM")), bias_gain=float(self._p("MPC_BIAS_K")),
-            n_p=int(self._p("MPC_NP")), n_c=int(self._p("MPC_NC")),
-            h_u=float(self._p("MPC_HU")), h_psi=float(self._p("MPC_HPSI")),
+            base, **consumer_fields("bompc", self.params.snapshot(), BompcParams),
             t_c_s=self.cfg.control.period_s, solver=self.cfg.control.solver,
             n_max_rps=self.n_limit_rps, rudder_max_rad=self.rudder_limit_rad,
             n_rate_max_rps_s=self.n_rate_rps_s, rudder_rate_max_rad_s=self.rudder_rate_rad_s,
         )
 
+    def _controller_fields(self) -> dict[str, Any]:
+        """The fields `mpc.controllers.build_controller` sets on the configured controller."""
+        if self.cfg.control.controller == "pid":
+            return {"dt_s": self.cfg.control.period_s}
+        params = self._bompc_params()
+        return {f.name: getattr(params, f.name) for f in fields(params)}
+
     def _zone(self) -> Zone:
-        return Zone(float(self._p("TRK_D1")), float(self._p("TRK_D2")), float(self._p("TRK_DT")))
+        """The tracking zone from the TRK_* parameters."""
+        return Zone(**consumer_fields("zone", self.params.snapshot(), Zone))
 
     def _guidance(self) -> GuidanceParams:
-        speed_max = min(float(self._p("SPD_MAX")), self.speed_limit_mps)
-        return GuidanceParams(
-            astern_gain=float(self._p("GUI_ASTERN_K")),
-            range_time_constant_s=float(self._p("GUI_TAU_S")),
-            closing_speed_max_mps=float(self._p("GUI_VCLOSE")),
-            turn_speed_mps=float(self._p("GUI_VTURN")),
-            speed_max_mps=speed_max,
-        )
-
-    def _build_controller(self) -> Controller:
-        name = self.cfg.control.controller
-        if name == "bompc":
-            return Bompc(self.vessel, self._zone(), self._bompc_params(), self._guidance())
-        return build_controller(name, self.vessel, self._zone(), self._guidance())
+        """The guidance from its parameters, its speed capped by DO_CHANGE_SPEED's limit."""
+        g = GuidanceParams(**consumer_fields("guidance", self.params.snapshot(), GuidanceParams))
+        return replace(g, speed_max_mps=min(g.speed_max_mps, self.speed_limit_mps))
 
     def _apply_params(self) -> None:
-        """Parameter changes take effect at the next controller step."""
+        """Parameter changes take effect at the next controller step, in every consumer."""
         if not self._params_dirty:
             return
         self._params_dirty = False
@@ -183,19 +175,23 @@ class VehicleCore:
         c.guidance = self._guidance()
         if isinstance(c, Bompc):
             c.set_params(self._bompc_params())
-        self.tracker.lose_after_s = float(self._p("FS_TGT_TMO"))
+        self._apply_to_inputs()
+
+    def _apply_to_inputs(self) -> None:
+        """Navigation's and the tracker's parameters (timeouts, the followed system id)."""
+        values = self.params.snapshot()
+        for name, value in consumer_fields("navigation", values).items():
+            setattr(self.nav, name, value)
+        tracker = consumer_fields("tracker", values)
+        self.tracker.lose_after_s = tracker["lose_after_s"]
+        if self.tracker.source == "mavlink":  # FOLL_SYSID names a MAVLink system
+            wanted = normalise_id(tracker["follow_sysid"])
+            if wanted != self.tracker.follow_id:
+                self.tracker.set_follow_id(wanted)
 
     def settings(self) -> Settings:
         """The failsafe settings from the FS_* parameters."""
-        return Settings(
-            gnss_timeout_s=float(self._p("FS_GNSS_TMO")),
-            heading_timeout_s=float(self._p("FS_HDG_TMO")),
-            target_timeout_s=float(self._p("FS_TGT_TMO")),
-            actuator_timeout_s=float(self._p("FS_ACT_TMO")),
-            gcs_timeout_s=float(self._p("FS_GCS_TMO")),
-            gcs_action=Action.HOLD if int(self._p("FS_GCS_ACT")) == 1 else Action.WARN,
-            resume_follow=bool(int(self._p("FS_RESUME"))),
-        )
+        return Settings(**consumer_fields("failsafe", self.params.snapshot(), Settings))
 
     # ---- inputs (called by the daemon's I/O tasks) -------------------------------------------
     def on_gnss(self, msg: Any) -> None:
@@ -260,7 +256,7 @@ class VehicleCore:
         if self.armed_:
             return True, ""
         reasons = [] if force else self.prearm_failures()
-        if reasons:
+        if reasons:  # the one announcement of the refusal: the link only acks it
             text = "PreArm: " + ", ".join(reasons)
             self._announce(SEV_CRITICAL, text, kind="arm_refused")
             return False, text
@@ -269,11 +265,14 @@ class VehicleCore:
         return True, ""
 
     def request_mode(self, number: int, reason: str = "GCS command") -> tuple[bool, str]:
-        """Switch mode if the new mode's entry checks pass."""
+        """Switch mode if the new mode's entry checks (`Mode.can_enter`) pass; a refusal is
+        announced here, once, whoever asked."""
         try:
             target = self._modes[ModeNumber(number)]
         except (ValueError, KeyError):
-            return False, f"unknown mode {number}"
+            why = f"unknown mode {number}"
+            self._announce(SEV_WARNING, f"Mode change refused: {why}")
+            return False, why
         if target is self.mode:
             return True, ""
         sol = self.nav.solution(self.now_s)
@@ -282,7 +281,8 @@ class VehicleCore:
         if not why and blocking:
             why = f"{', '.join(blocking)} failsafe active"
         if why:
-            self._announce(SEV_WARNING, f"Mode change to {target.name} failed: {why}")
+            self._announce(SEV_WARNING, f"Mode change to {target.name} failed: {why}",
+                           kind="mode_refused")
             return False, why
         self._set_mode(target, reason)
         return True, ""
@@ -366,8 +366,6 @@ class VehicleCore:
         fault = False
         if fb is not None:
             fault = bool(fb.faults & _BLOCKING_FAULTS) or self._feedback_disagrees(fb, now_s)
-        ctrl_failures = getattr(self.controller, "_mem", None)
-        failures = ctrl_failures.failures if ctrl_failures is not None else 0
         for name, heard in (("gnss", math.isfinite(sol.fix_age_s)),
                             ("heading", math.isfinite(sol.heading_age_s)),
                             ("target", math.isfinite(self.tracker.age_s(now_s))),
@@ -386,7 +384,7 @@ class VehicleCore:
             actuator_fault=fault,
             gcs_age_s=self.gcs_heartbeat.age_s(now_s),
             gcs_seen=self.gcs_heartbeat.count > 0,
-            controller_failures=failures,
+            controller_failures=self.controller.failures,
             inputs_seen=frozenset(self._seen),
         )
         return own, target, health
@@ -457,6 +455,22 @@ class VehicleCore:
         for listener in self.step_listeners:
             listener(report)
         return report
+
+    # ---- read-only views for the daemon and the telemetry ----------------------------------
+    @property
+    def last_setpoint(self) -> Setpoint | None:
+        """The controller's last setpoint used in FOLLOW (None before the first)."""
+        return self._last_setpoint
+
+    @property
+    def sent_n_rps(self) -> float:
+        """The propeller speed last sent to the board (rev/s)."""
+        return self._sent_n
+
+    @property
+    def sent_rudder_rad(self) -> float:
+        """The rudder angle last sent to the board (rad, + starboard)."""
+        return self._sent_d
 
     # ---- setpoints to the board (called at the setpoint rate) ------------------------------
     def setpoint(self, now_s: float) -> ActuatorSetpoint:
@@ -533,7 +547,7 @@ def build_telemetry(core: VehicleCore) -> gv.Telemetry:
                               name=f"TGT{ident}"[:8], lat_deg=tlat, lon_deg=tlon,
                               heading_rad=tt.course_rad % (2 * math.pi), speed_mps=tt.speed_mps,
                               age_s=core.tracker.age_s(now))
-    sp = core._last_setpoint
+    sp = core.last_setpoint
     rng = bearing = math.nan
     if own is not None and tt is not None:
         rng = math.hypot(tt.x_m - own.x_m, tt.y_m - own.y_m)
@@ -557,7 +571,7 @@ def build_telemetry(core: VehicleCore) -> gv.Telemetry:
         desired_heading_rad=sp.desired_heading_rad % (2 * math.pi) if sp else math.nan,
         desired_speed_mps=sp.desired_speed_mps if sp else math.nan,
         solve_ms=sp.solve_ms if sp else math.nan,
-        prop_setpoint_rps=core._sent_n, rudder_setpoint_rad=core._sent_d,
+        prop_setpoint_rps=core.sent_n_rps, rudder_setpoint_rad=core.sent_rudder_rad,
         prop_measured_rps=fb.n_rps if fb else math.nan,
         rudder_measured_rad=fb.rudder_rad if fb else math.nan,
         prop_max_rps=core.n_limit_rps, rudder_max_rad=core.rudder_limit_rad,
@@ -572,6 +586,6 @@ def build_telemetry(core: VehicleCore) -> gv.Telemetry:
         health_controller=gv.SensorHealth(True, True, "Controller" not in fs),
         prearm_ok=not core.prearm_failures(),
         failsafe=bool(fs),
-        armed=core.armed_,
+        armed=core.armed,
         custom_mode=int(core.mode.number),
     )

@@ -241,6 +241,11 @@ class Bompc:
             self._substeps = self._choose_substeps()
         self.params = params
 
+    @property
+    def failures(self) -> int:
+        """Consecutive held steps (failed or non-finite solve); 0 after a good one."""
+        return self._mem.failures if self._mem is not None else 0
+
     def reset(self, own: OwnShip) -> None:
         """Forget prediction errors and start from the actuators as they are now."""
         self._mem = _Memory(n_cmd=own.n_rps, d_cmd=own.delta_rad)

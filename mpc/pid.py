@@ -243,12 +243,19 @@ class AdaptivePid:
         self._delta_cmd = 0.0
         self._psi_h_prev: float | None = None
         self._los_rate = 0.0
+        self._failures = 0
         self._r_f: float | None = None
         self._u_f: float | None = None
         self._u_h_f: float | None = None
 
+    @property
+    def failures(self) -> int:
+        """Consecutive steps held (non-finite inputs or output) up to now; 0 after a good one."""
+        return self._failures
+
     def reset(self, own: OwnShip) -> None:
         """Forget the integrators and start from own ship's current actuator state."""
+        self._failures = 0
         self._i_delta = 0.0
         self._n_cmd = float(own.n_rps)
         self._delta_cmd = float(own.delta_rad)
@@ -278,6 +285,7 @@ class AdaptivePid:
         inputs = (own.x_m, own.y_m, own.psi_rad, own.u_mps, own.r_rad_s, target.x_m,
                   target.y_m, target.course_rad, target.speed_mps)
         if not all(math.isfinite(float(x)) for x in inputs):
+            self._failures += 1
             return Setpoint(self._n_cmd, self._delta_cmd, StepStatus.HELD)
         t = self.dt_s
         psi_h = float(desired_heading(self.guidance, own.x_m, own.y_m, target.x_m, target.y_m,
@@ -328,7 +336,11 @@ class AdaptivePid:
         span = float(v.n_max_rps) - float(v.n_min_rps)
         self._i_n = min(max(i_n, -span), span)
         n = min(max(n_unsat, n_lo), n_hi)
+        if not (math.isfinite(n) and math.isfinite(delta)):
+            self._failures += 1  # never to the actuators: hold the last command
+            return Setpoint(self._n_cmd, self._delta_cmd, StepStatus.HELD)
 
+        self._failures = 0
         self._delta_cmd, self._n_cmd = delta, n
         return Setpoint(
             n_rps=n, delta_rad=delta, status=StepStatus.OK, range_m=rng, d_opt_m=d_b,

@@ -75,3 +75,10 @@ class Controller(Protocol):
     def reset(self, own: OwnShip) -> None:
         """Forget history (prediction errors, integrators) and start from ``own``."""
         ...
+
+    @property
+    def failures(self) -> int:
+        """Consecutive steps held (a failed or non-finite solve) up to now; 0 after a good one.
+
+        Three in a row raise the Controller failsafe (autopilot/failsafes.py)."""
+        ...

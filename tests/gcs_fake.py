@@ -9,6 +9,7 @@ and reports a boat and a target near Trondheim.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 from autopilot.gcs.vehicle import (
@@ -51,6 +52,12 @@ class FakeVehicle:
         default_factory=list)
     target_reports: list[TargetReport] = field(default_factory=list)
     gcs_heartbeats: list[tuple[int, float]] = field(default_factory=list)
+    announce: Callable[[int, str], None] | None = None
+    """Where refusals are announced (MAV_SEVERITY, text), as the daemon's core does."""
+
+    def _refuse(self, severity: int, text: str) -> None:
+        if self.announce is not None:
+            self.announce(severity, text)
 
     def modes(self) -> list[tuple[int, str]]:
         """The selectable modes."""
@@ -60,6 +67,7 @@ class FakeVehicle:
         """Arm unless there is no fix (and not forced); disarm always."""
         self.arm_requests.append((arm, force))
         if arm and not force and not self.has_fix:
+            self._refuse(2, "PreArm: no GNSS fix")  # MAV_SEVERITY_CRITICAL
             return False, "PreArm: no GNSS fix"
         self.armed = arm
         return True, ""
@@ -67,10 +75,14 @@ class FakeVehicle:
     def request_mode(self, number: int) -> Result:
         """Enter a known mode unless `mode_refusals` names it."""
         self.mode_requests.append(number)
-        if number not in dict(self.mode_list):
+        modes = dict(self.mode_list)
+        if number not in modes:
+            self._refuse(4, f"Mode change refused: unknown mode {number}")  # WARNING
             return False, f"unknown mode {number}"
         if number in self.mode_refusals:
-            return False, self.mode_refusals[number]
+            why = self.mode_refusals[number]
+            self._refuse(4, f"Mode change to {modes[number]} failed: {why}")
+            return False, why
         self.custom_mode = number
         return True, ""
 

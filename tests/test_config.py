@@ -54,7 +54,7 @@ def test_shipped_config_values() -> None:
          "failsafe.gcs_timout_s: unknown key (did you mean 'gcs_timeout_s'?)"),
         ("d1_m = 7.0", 'd1_m = "seven"', "control.d1_m: must be a number (got 'seven')"),
         ("target_timeout_s = 10.0", "target_timeout_s = -1.0",
-         "failsafe.target_timeout_s: must be > 0 (got -1.0)"),
+         "failsafe.target_timeout_s: -1 outside [0.5, 600] s (parameter FS_TGT_TMO)"),
         ("system_id = 1 ", "system_id = 300 ", "vehicle.system_id: must be ≤ 254 (got 300)"),
         ('controller = "bompc"', 'controller = "lqr"',
          "control.controller: must be one of bompc, pid (got 'lqr')"),
@@ -134,7 +134,7 @@ def test_params_table_sets_defaults_and_is_checked() -> None:
          "failsafe.gcs_timeout_s: 0.5 outside [1, 600] s (parameter FS_GCS_TMO)"),
         ("[control]\nd1_m = inf\n", "control.d1_m: must be finite (got inf) (parameter TRK_D1)"),
         ("[params]\nTRK_D1 = 2.0\n",
-         "params.TRK_D1: TRK_D2 must be less than TRK_D1 (got TRK_D1=2, TRK_D2=3)"),
+         "params.TRK_D1: TRK_D2 must be less than TRK_D1 (got TRK_D1=2, TRK_D2=300)"),
     ],
     ids=["above-param-max", "below-param-min", "not-finite", "params-break-a-cross-rule"],
 )

@@ -202,6 +202,22 @@ def test_lost_input_raises_holds_and_clears(inp: str, name: str, limit_s: float)
     assert rig.core.mode.number is ModeNumber.HOLD  # FS_RESUME = 0: stays in HOLD
 
 
+def test_gnss_timeouts_raised_at_run_time_ride_out_a_gap() -> None:
+    """FS_GNSS_TMO and FS_HDG_TMO set to 5 s in FOLLOW: a 3 s GNSS gap keeps the position
+    valid and the boat following, with no failsafe (navigation takes the new timeouts)."""
+    rig = Rig()
+    rig.engage()
+    assert rig.params.set("FS_GNSS_TMO", 5.0) == (True, "")
+    assert rig.params.set("FS_HDG_TMO", 5.0) == (True, "")
+    rig.run(2.0)
+    rig.inputs["gnss"] = False
+    rig.run(3.0)
+    report = rig.core.last_report
+    assert report is not None and report.own is not None
+    assert rig.core.mode.number is ModeNumber.FOLLOW and not report.failsafes
+    assert report.command.setpoint is not None
+
+
 def test_resume_follow_when_configured() -> None:
     """With FS_RESUME = 1, FOLLOW comes back once the failsafe that stopped it clears."""
     rig = Rig(resume=True)

@@ -41,6 +41,8 @@ class LinkThread:
         self.params = params or ParamStore()
         self.loop = asyncio.new_event_loop()
         self.link = GcsLink(self.vehicle, self.params, list(endpoints), **kwargs)
+        if self.vehicle.announce is None:  # as the daemon wires its core's announcements
+            self.vehicle.announce = self.link.send_statustext
         self._ready = threading.Event()
         self._stop: asyncio.Event | None = None
         self._error: BaseException | None = None

@@ -150,12 +150,10 @@ class CommandHandler:
             return Outcome(mavlink.MAV_RESULT_DENIED, f"Arm: param1 must be 0 or 1, got {p1:g}")
         arm = p1 == 1.0
         force = int(cmd.params[1]) == ARM_FORCE_MAGIC if math.isfinite(cmd.params[1]) else False
-        ok, reason = self.ctx.vehicle.request_arm(arm, force)
+        ok, _reason = self.ctx.vehicle.request_arm(arm, force)
         if ok:
             return Outcome(mavlink.MAV_RESULT_ACCEPTED, takes_control=True)
-        prefix = "PreArm: " if arm else "Disarm: "
-        text = reason if reason.startswith(("PreArm", "Arm", "Disarm")) else prefix + reason
-        return Outcome(mavlink.MAV_RESULT_FAILED, text, mavlink.MAV_SEVERITY_CRITICAL)
+        return Outcome(mavlink.MAV_RESULT_FAILED)  # the vehicle announced why (Vehicle protocol)
 
     def change_mode(self, base_mode: float, custom_mode: float) -> Outcome:
         """Shared by MAV_CMD_DO_SET_MODE and the SET_MODE message."""
@@ -168,10 +166,10 @@ class CommandHandler:
         if number is None or name is None:
             return Outcome(mavlink.MAV_RESULT_DENIED,
                            f"Mode change refused: unknown mode {custom_mode:g}")
-        ok, reason = self.ctx.vehicle.request_mode(number)
+        ok, _reason = self.ctx.vehicle.request_mode(number)
         if ok:
             return Outcome(mavlink.MAV_RESULT_ACCEPTED, takes_control=True)
-        return Outcome(mavlink.MAV_RESULT_FAILED, f"Mode change to {name} failed: {reason}")
+        return Outcome(mavlink.MAV_RESULT_FAILED)  # the vehicle announced why (Vehicle protocol)
 
     def _do_set_mode(self, channel: Channel, cmd: Command) -> Outcome:
         """MAV_CMD_DO_SET_MODE: param1 base mode (custom flag), param2 custom mode."""

@@ -83,7 +83,7 @@ STATUSTEXT_LEN = 50
 STATUSTEXT_MAX = 50 * 10 - 1
 """Longer announcements are cut, so at most ten chunks (the last one NUL-terminated)."""
 STATUSTEXT_DEDUP_S = 2.0
-"""The same text within this window is sent once (vehicle and link may both announce it)."""
+"""The same text within this window is sent once (a caller polling a refused request)."""
 TARGET_FORGET_S = 10.0
 SIGNING_PERSIST_S = 30.0
 HOUSEKEEPING_S = 1.0

@@ -192,11 +192,13 @@ class Vehicle(Protocol):
         ...
 
     def request_arm(self, arm: bool, force: bool) -> Result:
-        """Arm or disarm; `force` skips the pre-arm checks (MAVLink magic 21196)."""
+        """Arm or disarm; `force` skips the pre-arm checks (MAVLink magic 21196).
+
+        A refusal is announced by the vehicle ("PreArm: ..."), once; the link only acks it."""
         ...
 
     def request_mode(self, number: int) -> Result:
-        """Switch to mode `number`."""
+        """Switch to mode `number`; a refusal is announced by the vehicle, once."""
         ...
 
     def set_follow_sysid(self, sysid: int) -> Result:
