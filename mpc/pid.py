@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from mpc.guidance import GuidanceParams, Zone, desired_heading, desired_speed, wrap_pi
+from mpc.steady import steady_propeller_speed
 from mpc.types import OwnShip, Setpoint, StepStatus, TargetTrack
 
 
@@ -103,30 +104,6 @@ def _calm_env() -> Any:
     from mpc.environment import Environment
 
     return Environment(0.0, 0.0, 0.0, 0.0)
-
-
-def steady_propeller_speed(vessel: Any, u_mps: float, env: Any = None) -> float:
-    """Propeller speed (rps) for steady straight running at ``u_mps`` (bisection on u̇ = 0)."""
-    from mpc.mmg import derivatives
-
-    env = _calm_env() if env is None else env
-    state = np.array([u_mps, 0.0, 0.0, 0.0, 0.0, 0.0])
-
-    def udot(n: float) -> float:
-        return float(derivatives(state, n, 0.0, vessel, env)[0])
-
-    lo, hi = float(vessel.n_min_rps), float(vessel.n_max_rps)
-    if udot(lo) >= 0.0:
-        return lo
-    if udot(hi) <= 0.0:
-        return hi
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        if udot(mid) > 0.0:
-            hi = mid
-        else:
-            lo = mid
-    return 0.5 * (lo + hi)
 
 
 def _simulate(vessel: Any, state: np.ndarray, n: float, delta: float, dt: float,

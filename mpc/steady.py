@@ -89,6 +89,17 @@ class SteadySurge:
         return float(np.interp(u_mps, self.u_mps, self.n_rps))
 
 
+def steady_propeller_speed(vessel: Vessel, u_mps: float) -> float:
+    """The propeller speed (rps) that holds ``u_mps`` steady: u̇(n) = 0 by bisection, clamped
+    to [n_min, n_max] (exact, where `SteadySurge.propeller_for` interpolates a table)."""
+    lo, hi = float(vessel.n_min_rps), float(vessel.n_max_rps)
+    if _udot(vessel, u_mps, lo) >= 0.0:
+        return lo
+    if _udot(vessel, u_mps, hi) <= 0.0:
+        return hi
+    return _bisect(lambda n: _udot(vessel, u_mps, n), lo, hi, iters=60)
+
+
 def zero_thrust_rps(vessel: Vessel, u_mps: float) -> float:
     """Propeller speed below which the K_T curve gives no thrust at surge speed u.
 

@@ -56,7 +56,7 @@ def start_state(scenario: Scenario, vessel: Vessel,
     ``angle_off_stern`` (+ to the target's port side); heading and speed default to the
     target's; the propeller to the calm-water steady value for that speed.
     """
-    from mpc.pid import steady_propeller_speed
+    from mpc.steady import steady_propeller_speed
 
     start = scenario.start
     tgt0 = trajectory.state(0.0)
