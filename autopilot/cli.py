@@ -30,14 +30,6 @@ def _health(args: argparse.Namespace) -> int:
     return health_main(args)
 
 
-def _not_built(name: str) -> Handler:
-    def handler(args: argparse.Namespace) -> int:
-        print(f"autopilot {name}: not built yet", file=sys.stderr)
-        return 2
-
-    return handler
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand."""
     parser = argparse.ArgumentParser(
@@ -64,25 +56,17 @@ def build_parser() -> argparse.ArgumentParser:
         ("bench", "controller step timing"),
         ("params", "list every parameter with unit, range and default"),
     ):
-        p = sub.add_parser(name, help=helptext)
-        p.set_defaults(handler=_not_built(name))
-        _register_optional(name, p)
+        _register(name, sub.add_parser(name, help=helptext))
     return parser
 
 
-def _register_optional(name: str, parser: argparse.ArgumentParser) -> None:
+def _register(name: str, parser: argparse.ArgumentParser) -> None:
     """Let the module that implements a subcommand add its arguments and handler."""
     import importlib
 
     module_name = {"run": "autopilot.daemon", "sim": "autopilot.sim", "bench": "autopilot.bench",
                    "params": "autopilot.params_cli"}[name]
-    try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as exc:
-        if exc.name != module_name:
-            raise
-        parser.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
-        return
+    module = importlib.import_module(module_name)
     module.add_arguments(parser)
     parser.set_defaults(handler=module.main)
 

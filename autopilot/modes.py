@@ -1,8 +1,9 @@
 """Modes: one class each, with enter/exit/update and capability flags.
 
 Numbers follow ArduPilot Rover's for the same meaning (0 MANUAL, 4 HOLD, 6 FOLLOW), so
-every existing ground station shows the right name. The base class's ``enter`` does the
-shared checks (needs a position? needs a target?) and then calls the mode's own hook.
+every existing ground station shows the right name. The base class's ``can_enter`` does the
+shared checks (needs a position? needs a target?) from the capability flags; the vehicle
+calls it before it switches, then ``exit`` on the old mode and ``enter`` on the new one.
 """
 
 from __future__ import annotations

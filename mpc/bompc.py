@@ -10,7 +10,8 @@ over the joint rollout instead (beyond the paper; docs/decisions.md). Also beyon
 where the vessel has astern, the propeller's two regimes (AHEAD, ASTERN) are chosen by a
 longer look-ahead over braking plans (D20), and the moves pay an L1 travel term (D22).
 
-Problem construction (``_build_*``) is kept apart from the solve (``_solve_qp``). A failed
+Problem construction (``_sensitivity``, ``_qp``, ``_bounds``) is kept apart from the solve
+(``_solve_qp``, ``_solve_travel``). A failed
 or non-finite solve never reaches the actuators: the last safe command is held and flagged.
 """
 
@@ -236,10 +237,10 @@ class Bompc:
 
     def set_params(self, params: BompcParams) -> None:
         """Take new tunables at the next step (parameter changes from the ground station)."""
-        if params.t_c_s != self.params.t_c_s:
-            self.params = params
-            self._substeps = self._choose_substeps()
+        new_period = params.t_c_s != self.params.t_c_s
         self.params = params
+        if new_period:
+            self._substeps = self._choose_substeps()
 
     @property
     def failures(self) -> int:
@@ -363,7 +364,7 @@ class Bompc:
         return _Rollout(u, vv, psi, x, y)
 
     # ---- objectives --------------------------------------------------------------------
-    def _references(self, nominal: _Rollout, tgt: TargetPrediction, own: OwnShip
+    def _references(self, nominal: _Rollout, tgt: TargetPrediction
                     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """Ψ_h(k+j), u_h(k+j) and d_b(k+j) along the nominal rollout (guidance)."""
         xs, ys, psis = nominal.x[1:], nominal.y[1:], nominal.psi[1:]
@@ -412,7 +413,7 @@ class Bompc:
         n = np.full(nc, mem.n_cmd)
         d = np.full(nc, mem.d_cmd)
         roll = self._rollout(own, n, d, p.n_p)
-        psi_h, u_h, d_b = self._references(roll, tgt, own)
+        psi_h, u_h, d_b = self._references(roll, tgt)
         info: dict[str, float] = {
             "d_opt_m": float(d_b[0]), "psi_h_rad": float(psi_h[0]), "u_h_mps": float(u_h[0]),
             "e_pu": mem.e_pu, "e_ppsi": mem.e_ppsi, "qp_ms": 0.0, "sqp_iters": 0.0,
