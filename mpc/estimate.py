@@ -198,60 +198,101 @@ def _round(x: float, sig: int = 4) -> float:
     return float(f"{x:.{sig}g}")
 
 
+class _Estimate:
+    """The values estimated so far, each with its source, in the order they were found."""
+
+    def __init__(self) -> None:
+        self.val: dict[str, float | int | bool] = {}
+        self.src: dict[str, str] = {}
+
+    def put(self, name: str, value: float | int | bool, source: str, sig: int = 4) -> None:
+        """Record one value (a float rounded to `sig` significant digits) and its source."""
+        self.val[name] = _round(value, sig) if isinstance(value, float) else value
+        self.src[name] = source
+
+    def num(self, name: str) -> float:
+        """A value found earlier, as a float."""
+        return float(self.val[name])
+
+
+_GIVEN = "given particular"
+
+
 def estimate_vessel(p: HullParticulars) -> Vessel:
     """Build a complete Vessel (every value sourced) from particulars by empirical methods."""
+    e = _Estimate()
+    _particulars(e, p)
+    _added_masses(e, p)
+    _resistance(e, p)
+    _hull_derivatives(e, p)
+    _propeller(e, p)
+    _rudder(e, p)
+    _wind(e, p)
+    _actuators(e, p)
+    vessel = _first_vessel(e, p)
+    vessel = _propeller_limits(vessel, p, e.num("kt_k0"))
+    # Round trip through the file schema: the estimate obeys the same rules as a user's file.
+    return vessel_from_document(vessel_to_document(vessel), f"<estimate {p.name}>")
+
+
+def _particulars(e: _Estimate, p: HullParticulars) -> None:
+    """Main dimensions, displacement, centre of gravity, inertia radius, density."""
     L, B, d, cb = p.lpp_m, p.beam_m, p.draft_m, p.cb
-    val: dict[str, float | int | bool] = {}
-    src: dict[str, str] = {}
-
-    def put(name: str, value: float | int | bool, source: str, sig: int = 4) -> None:
-        val[name] = _round(value, sig) if isinstance(value, float) else value
-        src[name] = source
-
-    given = "given particular"
-    put("lpp_m", L, given, 8)
-    put("beam_m", B, given, 8)
-    put("draft_m", d, given, 8)
-    put("cb", cb, given, 8)
+    e.put("lpp_m", L, _GIVEN, 8)
+    e.put("beam_m", B, _GIVEN, 8)
+    e.put("draft_m", d, _GIVEN, 8)
+    e.put("cb", cb, _GIVEN, 8)
     if p.displacement_m3 is not None:
-        put("displacement_m3", p.displacement_m3, given, 8)
+        e.put("displacement_m3", p.displacement_m3, _GIVEN, 8)
     else:
-        put("displacement_m3", cb * L * B * d, "estimate: C_b L B d")
-    disp = float(val["displacement_m3"])
-    put("x_g_m", p.x_g_m, given if p.x_g_m else f"{_ASSUME}: centre of gravity at midship", 8)
-    put("kzz_over_lpp", p.kzz_over_lpp, "given (default 0.25 L_pp, Yasukawa & Yoshimura 2015)")
-    put("rho_kg_m3", p.rho_kg_m3, "given (default 1025 kg/m3 sea water)", 8)
+        e.put("displacement_m3", cb * L * B * d, "estimate: C_b L B d")
+    e.put("x_g_m", p.x_g_m, _GIVEN if p.x_g_m else f"{_ASSUME}: centre of gravity at midship",
+          8)
+    e.put("kzz_over_lpp", p.kzz_over_lpp, "given (default 0.25 L_pp, Yasukawa & Yoshimura 2015)")
+    e.put("rho_kg_m3", p.rho_kg_m3, "given (default 1025 kg/m3 sea water)", 8)
 
-    # Added masses: Clarke et al. (1983) m_x = 0.05 m; Zhou et al. (1983) m_y, J_z.
-    m_nd = disp / (0.5 * L * L * d)  # m' = m / (½ρL²d)
+
+def _added_masses(e: _Estimate, p: HullParticulars) -> None:
+    """Clarke et al. (1983) m_x = 0.05 m; Zhou et al. (1983) m_y, J_z."""
+    L, B, d, cb = p.lpp_m, p.beam_m, p.draft_m, p.cb
+    m_nd = e.num("displacement_m3") / (0.5 * L * L * d)  # m' = m / (½ρL²d)
     lb, tb = L / B, d / B
     my_over_m = (0.882 - 0.54 * cb * (1.0 - 1.6 * tb) - 0.156 * (1.0 - 0.673 * cb) * lb
                  + 0.826 * tb * lb * (1.0 - 0.678 * tb) - 0.638 * cb * tb * lb
                  * (1.0 - 0.669 * tb))
     jz_over_ml2 = (0.01 * (33.0 - 76.85 * cb * (1.0 - 0.784 * cb) + 3.43 * lb
                            * (1.0 - 0.63 * cb))) ** 2
-    put("mx_nd", 0.05 * m_nd, f"Clarke et al. 1983 (m_x = 0.05 m), {_MANSIM}")
-    put("my_nd", my_over_m * m_nd, f"Zhou et al. 1983 regression, {_MANSIM}")
-    put("jz_nd", jz_over_ml2 * m_nd, f"Zhou et al. 1983 regression, {_MANSIM}")
+    e.put("mx_nd", 0.05 * m_nd, f"Clarke et al. 1983 (m_x = 0.05 m), {_MANSIM}")
+    e.put("my_nd", my_over_m * m_nd, f"Zhou et al. 1983 regression, {_MANSIM}")
+    e.put("jz_nd", jz_over_ml2 * m_nd, f"Zhou et al. 1983 regression, {_MANSIM}")
 
-    # Resistance: R'_0 = C_T S / (L d), C_T = (1 + k) C_F (ITTC-1957, Watanabe's k).
+
+def _resistance(e: _Estimate, p: HullParticulars) -> None:
+    """R'_0 = C_T S / (L d), C_T = (1 + k) C_F (ITTC-1957, Watanabe's k)."""
+    L, B, d, cb = p.lpp_m, p.beam_m, p.draft_m, p.cb
+    lb = L / B
     reynolds = p.service_speed_mps * L / _NU_SEA
     c_f = 0.075 / (math.log10(reynolds) - 2.0) ** 2
     k_form = -0.095 + 25.6 * cb / (lb**2 * math.sqrt(B / d))
-    wetted = 1.7 * L * d + disp / d
-    put("r0_nd", (1.0 + k_form) * c_f * wetted / (L * d),
-        "ITTC-1957 friction at service speed x (1 + k) with Watanabe's form factor, "
-        "Denny-Mumford wetted surface; wave resistance not included")
+    wetted = 1.7 * L * d + e.num("displacement_m3") / d
+    e.put("r0_nd", (1.0 + k_form) * c_f * wetted / (L * d),
+          "ITTC-1957 friction at service speed x (1 + k) with Watanabe's form factor, "
+          "Denny-Mumford wetted surface; wave resistance not included")
 
-    # Hull derivatives, Yoshimura & Masumoto (2012) (linear N as Kijima et al. 1990).
+
+def _hull_derivatives(e: _Estimate, p: HullParticulars) -> None:
+    """Yoshimura & Masumoto (2012) (linear N as Kijima et al. 1990)."""
+    L, B, d, cb = p.lpp_m, p.beam_m, p.draft_m, p.cb
+    lb = L / B
     k = 2.0 * d / L
     cbb = cb * B / L
+    put = e.put
     put("xvv_nd", 1.15 * cbb - 0.18, _YM2012)
-    put("xvr_nd", float(val["my_nd"]) - 1.91 * cbb + 0.08, _YM2012)
+    put("xvr_nd", e.num("my_nd") - 1.91 * cbb + 0.08, _YM2012)
     put("xrr_nd", -0.085 * cbb + 0.008, _YM2012)
     put("xvvvv_nd", -6.68 * cbb + 1.1, _YM2012)
     put("yv_nd", -(0.5 * math.pi * k + 1.4 * cbb), _YM2012 + " (= Kijima et al. 1990)")
-    put("yr_nd", float(val["mx_nd"]) + 0.5 * cbb, _YM2012)
+    put("yr_nd", e.num("mx_nd") + 0.5 * cbb, _YM2012)
     put("yvvv_nd", -0.185 * lb + 0.48, _YM2012)
     put("yvvr_nd", -0.75, _YM2012)
     put("yvrr_nd", -(0.26 * (1.0 - cb) * lb + 0.11), _YM2012)
@@ -263,42 +304,50 @@ def estimate_vessel(p: HullParticulars) -> Vessel:
     put("nvrr_nd", -0.075 * (1.0 - cb) * lb - 0.098, _YM2012)
     put("nrrr_nd", 0.25 * cbb - 0.056, _YM2012)
 
-    # Propeller.
+
+def _propeller(e: _Estimate, p: HullParticulars) -> None:
+    """Diameter, B-series K_T/K_Q quadratics, wake and thrust deduction."""
+    B, d, cb = p.beam_m, p.draft_m, p.cb
     twin = p.n_propellers >= 2
-    put("n_propellers", p.n_propellers,
-        given + ("; modelled as an equivalent single shaft line (thrusts added, on the "
-                 "centreline)" if twin else ""))
+    e.put("n_propellers", p.n_propellers,
+          _GIVEN + ("; modelled as an equivalent single shaft line (thrusts added, on the "
+                    "centreline)" if twin else ""))
     dp = p.prop_diameter_m if p.prop_diameter_m is not None else 0.7 * d
-    put("prop_diameter_m", dp, given if p.prop_diameter_m is not None
-        else f"{_ASSUME}: D_P = 0.7 d", 8)
+    e.put("prop_diameter_m", dp, _GIVEN if p.prop_diameter_m is not None
+          else f"{_ASSUME}: D_P = 0.7 d", 8)
     kt_c, kq_c, j0 = fit_bseries_quadratic(p.pitch_ratio, p.blade_area_ratio, p.n_blades)
     bsrc = (f"quadratic least-squares fit (0 <= J <= {j0:.3f}) to the Wageningen B{p.n_blades}-"
             f"{round(100 * p.blade_area_ratio)} series at P/D {p.pitch_ratio:g} (Oosterveld & "
             "van Oossanen 1975; Bernitsas, Ray & Kinley 1981 Table 1)")
     for name, c in zip(("kt_k0", "kt_k1", "kt_k2"), kt_c, strict=True):
-        put(name, c, bsrc, 5)
+        e.put(name, c, bsrc, 5)
     for name, c in zip(("kq_k0", "kq_k1", "kq_k2"), kq_c, strict=True):
-        put(name, c, bsrc, 5)
+        e.put(name, c, bsrc, 5)
     if twin:
         w = max(0.55 * cb - 0.20, 0.0)
-        put("w_p0", w, "Taylor's twin-screw wake formula w = 0.55 C_b - 0.20")
-        put("t_p", max(0.325 * cb - 0.1885 * dp / math.sqrt(B * d), 0.0),
-            "Holtrop 1984 twin-screw thrust deduction t = 0.325 C_b - 0.1885 D/sqrt(B T)")
+        e.put("w_p0", w, "Taylor's twin-screw wake formula w = 0.55 C_b - 0.20")
+        e.put("t_p", max(0.325 * cb - 0.1885 * dp / math.sqrt(B * d), 0.0),
+              "Holtrop 1984 twin-screw thrust deduction t = 0.325 C_b - 0.1885 D/sqrt(B T)")
     else:
         w = max(0.5 * cb - 0.05, 0.0)
-        put("w_p0", w, "Taylor's single-screw wake formula w = 0.5 C_b - 0.05")
-        put("t_p", 0.6 * w, "Schoenherr's thrust deduction t = 0.6 w (streamlined rudder)")
-    put("x_p_nd", p.x_p_nd, "given (default -0.5: propeller near the aft perpendicular)")
+        e.put("w_p0", w, "Taylor's single-screw wake formula w = 0.5 C_b - 0.05")
+        e.put("t_p", 0.6 * w, "Schoenherr's thrust deduction t = 0.6 w (streamlined rudder)")
+    e.put("x_p_nd", p.x_p_nd, "given (default -0.5: propeller near the aft perpendicular)")
 
-    # Rudder.
+
+def _rudder(e: _Estimate, p: HullParticulars) -> None:
+    """Rudder area and span, lift slope, and the rudder-hull interaction coefficients."""
+    L, B, d, cb = p.lpp_m, p.beam_m, p.draft_m, p.cb
+    cbb = cb * B / L
+    put = e.put
     put("n_rudders", p.n_rudders,
-        given + ("; modelled as an equivalent single rudder (normal forces added, on the "
-                 "centreline), each rudder behind one propeller" if p.n_rudders >= 2 else ""))
+        _GIVEN + ("; modelled as an equivalent single rudder (normal forces added, on the "
+                  "centreline), each rudder behind one propeller" if p.n_rudders >= 2 else ""))
     area = p.rudder_area_m2 if p.rudder_area_m2 is not None else L * d / 60.0 / p.n_rudders
-    put("rudder_area_m2", area, given if p.rudder_area_m2 is not None
+    put("rudder_area_m2", area, _GIVEN if p.rudder_area_m2 is not None
         else f"{_ASSUME}: total movable area L d / 60 (DNV guidance minimum order)", 8)
     span = p.rudder_span_m if p.rudder_span_m is not None else math.sqrt(1.5 * area)
-    put("rudder_span_m", span, given if p.rudder_span_m is not None
+    put("rudder_span_m", span, _GIVEN if p.rudder_span_m is not None
         else f"{_ASSUME}: aspect ratio 1.5 (span = sqrt(1.5 A_R))", 8)
     aspect = span * span / area
     put("f_alpha", 6.13 * aspect / (aspect + 2.25),
@@ -307,7 +356,7 @@ def estimate_vessel(p: HullParticulars) -> Vessel:
     put("a_h", 0.627 * cb - 0.153, f"Quadvlieg 2013, {_MANSIM}")
     put("x_h_nd", -0.45, f"Aoki et al. 2006, {_MANSIM}")
     put("x_r_nd", -0.5, "Yasukawa & Yoshimura 2015 (x_R ~ -0.5 L)")
-    if twin:
+    if p.n_propellers >= 2:
         put("epsilon", 1.0, f"{_ASSUME}: twin-screw rudders behind open propellers see the "
             "propeller wake, (1 - w_R) = (1 - w_P)")
     else:
@@ -320,7 +369,10 @@ def estimate_vessel(p: HullParticulars) -> Vessel:
     put("gamma_r_minus", gamma, _YM2012 + " (same for both signs of beta_R)")
     put("gamma_r_plus", gamma, _YM2012 + " (same for both signs of beta_R)")
 
-    # Wind: hull box above water plus a superstructure block (stated assumptions).
+
+def _wind(e: _Estimate, p: HullParticulars) -> None:
+    """Hull box above water plus a superstructure block (stated assumptions)."""
+    L, B, d = p.lpp_m, p.beam_m, p.draft_m
     depth = p.depth_m if p.depth_m is not None else 2.0 * d
     freeboard = max(depth - d, 0.0)
     h_ss = p.superstructure_height_m if p.superstructure_height_m is not None else 0.05 * L
@@ -330,6 +382,7 @@ def estimate_vessel(p: HullParticulars) -> Vessel:
     wsrc = (f"estimate ({_ASSUME}): hull freeboard {freeboard:.3g} m (depth "
             f"{'given' if p.depth_m is not None else '2 d'}) plus a superstructure 0.3 L long, "
             f"{h_ss:.3g} m high")
+    put = e.put
     put("rho_air_kg_m3", 1.224, "Fossen MSS isherwood72.m (air at 20 C)")
     put("wind_loa_m", L, f"{_ASSUME}: L_oa taken equal to L_pp", 8)
     put("wind_area_frontal_m2", B * freeboard + 0.8 * B * h_ss, wsrc)
@@ -340,29 +393,38 @@ def estimate_vessel(p: HullParticulars) -> Vessel:
         if a_lat > 0 else 0.5 * L, wsrc + ", superstructure centred 0.4 L from the bow")
     put("wind_mast_groups", 1, f"{_ASSUME}: one mast group")
 
-    # Actuators.
+
+def _actuators(e: _Estimate, p: HullParticulars) -> None:
+    """Rudder and propeller limits as given; n_max waits until the hull can be evaluated."""
+    put = e.put
     put("rudder_max_deg", p.rudder_max_deg, "given", 8)
     put("rudder_rate_max_deg_s", p.rudder_rate_max_deg_s,
         "given (default 2.32 deg/s: SOLAS 35 deg to 30 deg other side in 28 s)", 8)
     put("n_min_rps", 0.0, f"{_ASSUME}: no reverse thrust")
     put("service_speed_mps", p.service_speed_mps, "given", 8)
     put("prop_time_constant_s", p.prop_time_constant_s, "given (default 0: rate limit only)")
-    put("n_max_rps", 1.0, "placeholder")  # replaced below once the hull can be evaluated
+    put("n_max_rps", 1.0, "placeholder")  # replaced in _propeller_limits
     put("n_rate_max_rps_s", 1.0, "placeholder")
+
+
+def _first_vessel(e: _Estimate, p: HullParticulars) -> Vessel:
+    """The Vessel of the values so far (the user's notes override sources; degrees to rad)."""
     for name, source in p.notes:
-        if name in src:
-            src[name] = source
+        if name in e.src:
+            e.src[name] = source
     deg = {"rudder_max_deg": "rudder_max_rad", "rudder_rate_max_deg_s": "rudder_rate_max_rad_s"}
     fields_: dict[str, object] = {}
     sources: dict[str, str] = {}
-    for name, value in val.items():
+    for name, value in e.val.items():
         target = deg.get(name, name)
         fields_[target] = math.radians(float(value)) if name in deg else value
-        sources[target] = src[name]
-    vessel = Vessel(name=p.name, description=p.description, sources=sources,
-                    **fields_)  # type: ignore[arg-type]
+        sources[target] = e.src[name]
+    return Vessel(name=p.name, description=p.description, sources=sources,
+                  **fields_)  # type: ignore[arg-type]
 
-    # n_max: a margin over the rev/s that holds the service speed (surge equilibrium).
+
+def _propeller_limits(vessel: Vessel, p: HullParticulars, kt_k0: float) -> Vessel:
+    """n_max (a margin over the rev/s that holds the service speed), its rate, and astern."""
     n_service = _service_n_rps(vessel)
     changes: dict[str, object] = {}
     new_sources = dict(vessel.sources)
@@ -392,7 +454,7 @@ def estimate_vessel(p: HullParticulars) -> Vessel:
         new_sources["n_min_rps"] = (f"{_ASSUME}: full astern -{p.astern_n_fraction:g} n_max "
                                     f"({p.astern_n_fraction * n_max / n_service:.2f} x the "
                                     f"{n_service:.4g} rev/s service rev/s)")
-        changes["kt_astern_k0"] = _round(p.astern_kt_ratio * float(val["kt_k0"]), 6)
+        changes["kt_astern_k0"] = _round(p.astern_kt_ratio * kt_k0, 6)
         new_sources["kt_astern_k0"] = (
             f"{_ASSUME}: K_T,astern(0) = {p.astern_kt_ratio:g} K_T(0) ({p.astern_kt_ratio:g} x "
             "kt_k0), the low end of the usual 0.6-0.7 for an FPP astern bollard (docs/ship-model"
@@ -401,9 +463,7 @@ def estimate_vessel(p: HullParticulars) -> Vessel:
         if name in ("n_max_rps", "n_rate_max_rps_s", "n_min_rps", "reverse_allowed",
                     "kt_astern_k0"):
             new_sources[name] = source
-    vessel = replace(vessel, sources=new_sources, **changes)  # type: ignore[arg-type]
-    # Round trip through the file schema: the estimate obeys the same rules as a user's file.
-    return vessel_from_document(vessel_to_document(vessel), f"<estimate {p.name}>")
+    return replace(vessel, sources=new_sources, **changes)  # type: ignore[arg-type]
 
 
 def _service_n_rps(vessel: Vessel) -> float:
