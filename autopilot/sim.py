@@ -25,6 +25,7 @@ from typing import Any
 from autopilot.config import ConfigError, load_config
 from autopilot.daemon import Daemon
 from autopilot.modes import ModeNumber
+from autopilot.params import PARAMS
 from autopilot.vehicle import StepReport
 from autopilot.vtime import ScaledTimeEventLoop, VirtualTimeEventLoop
 from drivers.transport import MemoryHub
@@ -74,12 +75,10 @@ def sim_config_text(scenario: Any, controller: str, gcs: list[str], vessel_path:
     return "\n".join(lines) + "\n"
 
 
-_PARAM_OF_OVERRIDE = {"n_p": "MPC_NP", "n_c": "MPC_NC", "q1": "MPC_Q1", "r1": "MPC_R1",
-                      "q2": "MPC_Q2", "r2": "MPC_R2", "r1_move": "MPC_R1_MOVE",
-                      "r2_move": "MPC_R2_MOVE", "r1_travel": "MPC_R1_TRAV",
-                      "r2_travel": "MPC_R2_TRAV", "regime_travel_weight": "MPC_REG_TRAV",
-                      "q_terminal": "MPC_QTERM",
-                      "bias_gain": "MPC_BIAS_K", "h_u": "MPC_HU", "h_psi": "MPC_HPSI"}
+_PARAM_OF_OVERRIDE = {f: s.name for s in PARAMS for f in s.fields("bompc")}
+"""BompcParams field -> the parameter that drives it (the parameter table's declaration)."""
+_PARAM_OF_GUIDANCE = {f: s.name for s in PARAMS for f in s.fields("guidance")
+                      if f != "speed_max_mps"}  # the speed limit goes in as control.speed_max_mps
 
 
 class _Operator:
@@ -211,11 +210,8 @@ async def simulate(args: argparse.Namespace, run_dir: Path) -> dict[str, Any]:
                     origin=world.plant.origin)
     # The scenario's guidance (Froude-scaled on a model hull) as the daemon's parameters.
     g = sc.guidance
-    for name, value in (("GUI_TAU_S", g.range_time_constant_s),
-                        ("GUI_VCLOSE", g.closing_speed_max_mps),
-                        ("GUI_VTURN", g.turn_speed_mps),
-                        ("GUI_ASTERN_K", g.astern_gain)):
-        ok, why = daemon.params.set(name, value)
+    for field_name, name in _PARAM_OF_GUIDANCE.items():
+        ok, why = daemon.params.set(name, getattr(g, field_name))
         if not ok:
             raise ValueError(f"scenario guidance: {why}")
     for key, value in overrides.items():
