@@ -50,7 +50,8 @@ class Health:
 
 @dataclass(frozen=True, slots=True)
 class Settings:
-    """The FS_* parameters."""
+    """The FS_* parameters: the core builds it from their declaration (autopilot/params.py,
+    consumer "failsafe"); these defaults are checked against the table by a test."""
 
     gnss_timeout_s: float = 1.5
     heading_timeout_s: float = 1.5

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator
 from dataclasses import replace
+from typing import Any
 
 import pymap3d
 import pytest
@@ -101,8 +102,9 @@ d2_m = 3.0
 class Rig:
     """VehicleCore with scripted inputs: GNSS, AIS target, board feedback, GCS heartbeat."""
 
-    def __init__(self, resume: bool = False, gcs_action: int = 1) -> None:
-        cfg = parse_config(CONFIG)
+    def __init__(self, resume: bool = False, gcs_action: int = 1,
+                 controller: str = "bompc") -> None:
+        cfg = parse_config(CONFIG + f'controller = "{controller}"\n')
         self.params = ParamStore(defaults={"TRK_D1": 7.0, "TRK_D2": 3.0,
                                            "FS_RESUME": int(resume), "FS_GCS_ACT": gcs_action})
         self.texts: list[str] = []
@@ -248,6 +250,17 @@ def test_controller_fault_holds() -> None:
     rig.core.controller.params = replace(rig.core.controller.params,  # type: ignore[attr-defined]
                                          solver="no-such-solver")
     rig.core._params_dirty = False
+    rig.run(5.0)
+    assert "Controller Failsafe" in rig.texts
+    assert rig.core.mode.number is ModeNumber.HOLD
+
+
+def test_pid_baseline_trips_the_controller_failsafe() -> None:
+    """The PID baseline's held steps (a non-finite output) raise the Controller failsafe too."""
+    rig = Rig(controller="pid")
+    rig.engage()
+    pid: Any = rig.core.controller
+    pid.design = replace(pid.design, kp_heading=math.nan)
     rig.run(5.0)
     assert "Controller Failsafe" in rig.texts
     assert rig.core.mode.number is ModeNumber.HOLD

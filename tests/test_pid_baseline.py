@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import pytest
 from hypothesis import given
@@ -145,6 +146,22 @@ def test_non_finite_input_holds_the_last_command(pid: AdaptivePid) -> None:
     held = pid.step(_own(psi=math.nan), _target())
     assert held.status is StepStatus.HELD
     assert (held.n_rps, held.delta_rad) == (first.n_rps, first.delta_rad)
+    assert pid.failures == 1
+    pid.step(_own(psi=math.nan), _target())
+    assert pid.failures == 2
+    assert pid.step(own, _target()).status is StepStatus.OK and pid.failures == 0
+
+
+def test_non_finite_output_is_held_and_counted(pid: AdaptivePid) -> None:
+    """A gain gone NaN never reaches the actuators: the step is HELD and counted a failure."""
+    own = _own()
+    pid.reset(own)
+    first = pid.step(own, _target())
+    pid.design = replace(pid.design, kp_heading=math.nan)
+    for k in range(1, 4):
+        held = pid.step(own, _target())
+        assert held.status is StepStatus.HELD and pid.failures == k
+        assert (held.n_rps, held.delta_rad) == (first.n_rps, first.delta_rad)
 
 
 def test_build_controller_pid_and_errors() -> None:
