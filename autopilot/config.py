@@ -353,13 +353,6 @@ def _close_match(key: str, names: list[str]) -> str:
 
 def _cross_checks(cfg: Config, problems: list[str]) -> None:
     """Rules that span keys, and the files the config names."""
-    if cfg.control.d2_m >= cfg.control.d1_m:
-        problems.append(
-            f"control.d2_m: must be < control.d1_m (got d2_m={cfg.control.d2_m:g}, "
-            f"d1_m={cfg.control.d1_m:g})"
-        )
-    if cfg.control.control_steps > cfg.control.horizon_steps:
-        problems.append("control.control_steps: must be ≤ control.horizon_steps")
     _check_seeded_params(cfg, problems)
     _check_paths(cfg, problems)
     _check_links(cfg, problems)
@@ -376,10 +369,11 @@ def _cross_checks(cfg: Config, problems: list[str]) -> None:
 
 
 def _check_seeded_params(cfg: Config, problems: list[str]) -> None:
-    """Every value config.toml seeds a parameter with obeys that parameter's own range.
+    """Every value config.toml seeds a parameter with obeys that parameter's range and the
+    table's cross-parameter rules, so a config that validates gives a usable ParamStore.
 
-    The config rules above are the loose, physical ones; the parameter table's are what the
-    daemon enforces, so a config that validates must also give a usable ParamStore.
+    A broken rule is reported at the [params] entry involved, else at the config key of the
+    rule's last parameter (TRK_D2 < TRK_D1: control.d2_m).
     """
     all_in_range = True
     for key, name, value in param_seeds(cfg):
@@ -391,11 +385,12 @@ def _check_seeded_params(cfg: Config, problems: list[str]) -> None:
         return
     values = {s.name: s.default for s in PARAMS} | param_defaults(cfg)
     for message, holds, names in CONSTRAINTS:
+        if holds(values):
+            continue
         from_params = [n for n in names if n in cfg.params]
-        # Without a [params] entry the rule is the config's own (d2_m < d1_m, ...), checked above.
-        if from_params and not holds(values):
-            shown = ", ".join(f"{n}={values[n]:g}" for n in names)
-            problems.append(f"params.{from_params[0]}: {message} (got {shown})")
+        key = f"params.{from_params[0]}" if from_params else SPECS[names[-1]].config_key
+        shown = ", ".join(f"{n}={values[n]:g}" for n in names)
+        problems.append(f"{key}: {message} (got {shown})")
 
 
 def _expands(key: str, text: str, problems: list[str]) -> bool:

@@ -58,7 +58,8 @@ def test_shipped_config_values() -> None:
         ("system_id = 1 ", "system_id = 300 ", "vehicle.system_id: must be ≤ 254 (got 300)"),
         ('controller = "bompc"', 'controller = "lqr"',
          "control.controller: must be one of bompc, pid (got 'lqr')"),
-        ("d2_m = 3.0", "d2_m = 9.0", "control.d2_m: must be < control.d1_m"),
+        ("d2_m = 3.0", "d2_m = 9.0",
+         "control.d2_m: TRK_D2 must be less than TRK_D1 (got TRK_D1=7, TRK_D2=9)"),
         ('vessel = "dtmb5415_2m"', 'vessel = "no_such_hull.toml"',
          "vehicle.vessel: no such vessel name or file"),
         ('signing_key_file = ""', 'signing_key_file = "missing.key"',
@@ -135,8 +136,11 @@ def test_params_table_sets_defaults_and_is_checked() -> None:
         ("[control]\nd1_m = inf\n", "control.d1_m: must be finite (got inf) (parameter TRK_D1)"),
         ("[params]\nTRK_D1 = 2.0\n",
          "params.TRK_D1: TRK_D2 must be less than TRK_D1 (got TRK_D1=2, TRK_D2=300)"),
+        ("[control]\nhorizon_steps = 2\ncontrol_steps = 3\n",
+         "control.control_steps: MPC_NC must not exceed MPC_NP (got MPC_NP=2, MPC_NC=3)"),
     ],
-    ids=["above-param-max", "below-param-min", "not-finite", "params-break-a-cross-rule"],
+    ids=["above-param-max", "below-param-min", "not-finite", "params-break-a-cross-rule",
+         "keys-break-a-cross-rule"],
 )
 def test_values_seeding_parameters_obey_the_parameter_table(doc: str, expected: str) -> None:
     """A [control]/[failsafe] value the parameter table would refuse is refused here, by key."""
