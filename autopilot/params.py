@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import enum
+import functools
 import json
 import math
 import os
@@ -211,6 +212,9 @@ PARAMS: tuple[ParamSpec, ...] = (
 
 SPECS: dict[str, ParamSpec] = {s.name: s for s in PARAMS}
 """The table by name."""
+_DRIVEN: dict[str, list[tuple[str, str]]] = {
+    c: [(s.name, f) for s in PARAMS for f in s.fields(c)] for c in CONSUMERS}
+"""(parameter, field) pairs of each consumer, in table order."""
 
 
 def consumer_fields(consumer: str, values: Mapping[str, ParamValue],
@@ -220,12 +224,14 @@ def consumer_fields(consumer: str, values: Mapping[str, ParamValue],
     With `cls` (the consumer's dataclass) each value takes the field's declared type: a bool
     from 0/1, an enum member by its position (FS_GCS_ACT 0 is the first member), int or float.
     """
-    hints = get_type_hints(cls) if cls is not None else {}
-    out: dict[str, Any] = {}
-    for spec in PARAMS:
-        for name in spec.fields(consumer):
-            out[name] = _as(hints.get(name), values[spec.name])
-    return out
+    hints = _hints(cls) if cls is not None else {}
+    return {name: _as(hints.get(name), values[param]) for param, name in _DRIVEN[consumer]}
+
+
+@functools.cache
+def _hints(cls: type) -> dict[str, Any]:
+    """The field types of a consumer's dataclass (resolved once per class)."""
+    return get_type_hints(cls)
 
 
 def _as(typ: Any, value: ParamValue) -> Any:
