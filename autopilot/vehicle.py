@@ -136,9 +136,6 @@ class VehicleCore:
         self._params_dirty = True
         self.log.info("param_set", name=name, value=value)
 
-    def _p(self, name: str) -> Any:
-        return self.params.get(name)
-
     def _bompc_params(self) -> BompcParams:
         """BOMPC's tunables: the MPC_* parameters over the scenario's overrides, and the limits."""
         base = replace(BompcParams(), **self._overrides) if self._overrides else BompcParams()
@@ -233,14 +230,15 @@ class VehicleCore:
         now = self.now_s
         sol = self.nav.solution(now)
         reasons = []
-        if not sol.fix_age_s <= float(self._p("FS_GNSS_TMO")):
+        fs = self.settings()
+        if not sol.fix_age_s <= fs.gnss_timeout_s:
             reasons.append("no GNSS fix")
-        elif not sol.heading_age_s <= float(self._p("FS_HDG_TMO")):
+        elif not sol.heading_age_s <= fs.heading_timeout_s:
             reasons.append("no heading")
         elif not sol.valid:
             reasons.append(f"navigation {sol.status}")
         fb = self.feedback
-        if not fb.fresh(now, float(self._p("FS_ACT_TMO"))):
+        if not fb.fresh(now, fs.actuator_timeout_s):
             reasons.append("no actuator link")
         elif fb.value is not None and fb.value.faults & _BLOCKING_FAULTS:
             reasons.append(f"actuator fault {ActuatorFault(fb.value.faults & _BLOCKING_FAULTS)!r}")
