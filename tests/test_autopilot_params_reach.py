@@ -9,6 +9,7 @@ over a loopback MAVLink link, the telemetry streams and the ground-station link.
 
 from __future__ import annotations
 
+import re
 import struct
 import time
 from collections.abc import Callable
@@ -228,3 +229,23 @@ def _param_set(gcs: GcsClient, name: str, value: float) -> None:
 def _send_position(client: GcsClient) -> None:
     client.mav.global_position_int_send(1000, int(63.45e7), int(10.41e7), 2000, 0, 100, 0, 0,
                                         9000)
+
+
+def test_the_documented_parameter_table_is_the_declaration() -> None:
+    """docs/gcs.md lists every parameter with the declared type, unit, range, default, drives."""
+    from autopilot.params import _fmt
+    from tests.conftest import REPO
+
+    text = (REPO / "docs" / "gcs.md").read_text()
+    start = text.index("| name | type | unit | range | default | description | drives |")
+    lines = text[start:].split("\n\n")[0].splitlines()[2:]
+    cells = [[c.strip() for c in re.split(r"(?<!\\)\|", line)[1:-1]] for line in lines]
+    documented = {c[0]: c for c in cells}
+    assert list(documented) == [s.name for s in PARAMS]
+    for spec in PARAMS:
+        name, kind, unit, rng, default, desc, drives, key = documented[spec.name]
+        assert desc.replace("\\|", "|") == spec.description, name
+        assert (kind, unit, rng, default) == (
+            spec.kind, spec.unit, f"{_fmt(spec.min)}..{_fmt(spec.max)}", _fmt(spec.default)), name
+        assert drives == ", ".join(f"`{d}`" for d in spec.drives), name
+        assert key == (f"`{spec.config_key}`" if spec.config_key else ""), name
