@@ -460,6 +460,19 @@ class ParamStore:
         return "\n".join(lines)
 
 
+def markdown_table(specs: tuple[ParamSpec, ...] = PARAMS) -> str:
+    """The declaration as the Markdown table of docs/gcs.md (regenerate it with this)."""
+    rows = ["| name | type | unit | range | default | description | drives | config.toml key |",
+            "|---|---|---|---|---|---|---|---|"]
+    for s in specs:
+        drives = ", ".join(f"`{d}`" for d in s.drives)
+        key = f"`{s.config_key}`" if s.config_key else ""
+        desc = s.description.replace("|", "\\|")
+        rows.append(f"| {s.name} | {s.kind} | {s.unit} | {_fmt(s.min)}..{_fmt(s.max)} | "
+                    f"{_fmt(s.default)} | {desc} | {drives} | {key} |")
+    return "\n".join(rows) + "\n"
+
+
 def _fmt(value: float) -> str:
     """A compact number: integers without a point, floats to 6 significant digits."""
     if isinstance(value, int) or float(value).is_integer():

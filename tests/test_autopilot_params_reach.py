@@ -9,7 +9,6 @@ over a loopback MAVLink link, the telemetry streams and the ground-station link.
 
 from __future__ import annotations
 
-import re
 import struct
 import time
 from collections.abc import Callable
@@ -20,7 +19,15 @@ import pytest
 from autopilot.config import Config, param_defaults, parse_config
 from autopilot.failsafes import Action, Settings
 from autopilot.gcs.streams import STREAMS
-from autopilot.params import CONSUMERS, PARAMS, SPECS, ParamSpec, ParamStore, ParamValue
+from autopilot.params import (
+    CONSUMERS,
+    PARAMS,
+    SPECS,
+    ParamSpec,
+    ParamStore,
+    ParamValue,
+    markdown_table,
+)
 from autopilot.vehicle import VehicleCore
 from mpc.bompc import BompcParams
 from mpc.guidance import GuidanceParams
@@ -232,20 +239,7 @@ def _send_position(client: GcsClient) -> None:
 
 
 def test_the_documented_parameter_table_is_the_declaration() -> None:
-    """docs/gcs.md lists every parameter with the declared type, unit, range, default, drives."""
-    from autopilot.params import _fmt
+    """docs/gcs.md lists every parameter as declared (`params.markdown_table()` regenerates it)."""
     from tests.conftest import REPO
 
-    text = (REPO / "docs" / "gcs.md").read_text()
-    start = text.index("| name | type | unit | range | default | description | drives |")
-    lines = text[start:].split("\n\n")[0].splitlines()[2:]
-    cells = [[c.strip() for c in re.split(r"(?<!\\)\|", line)[1:-1]] for line in lines]
-    documented = {c[0]: c for c in cells}
-    assert list(documented) == [s.name for s in PARAMS]
-    for spec in PARAMS:
-        name, kind, unit, rng, default, desc, drives, key = documented[spec.name]
-        assert desc.replace("\\|", "|") == spec.description, name
-        assert (kind, unit, rng, default) == (
-            spec.kind, spec.unit, f"{_fmt(spec.min)}..{_fmt(spec.max)}", _fmt(spec.default)), name
-        assert drives == ", ".join(f"`{d}`" for d in spec.drives), name
-        assert key == (f"`{spec.config_key}`" if spec.config_key else ""), name
+    assert markdown_table() in (REPO / "docs" / "gcs.md").read_text()
