@@ -105,6 +105,8 @@ class ReceiverMotion:
     h_acc_m: float = math.nan
     v_acc_m: float = math.nan
     speed_acc_mps: float = math.nan
+    heading_std_rad: float = math.nan
+    """1σ of the heading this receiver reported (NAV-RELPOSNED accHeading), if fresh."""
 
 
 @dataclass(slots=True)
@@ -578,8 +580,11 @@ class Navigator:
             v_acc = fix.v_acc_m
         elif fresh_acc:
             v_acc = rx.acc_v_m
+        head_std = rx.head_std_rad if rx.head_std_rad is not None and \
+            t - rx.head_t <= self.heading_timeout_s else math.nan
         return ReceiverMotion(sog_mps=sog, cog_rad=cog, h_acc_m=h_acc, v_acc_m=v_acc,
-                              speed_acc_mps=rx.speed_acc_mps if fresh_vel else math.nan)
+                              speed_acc_mps=rx.speed_acc_mps if fresh_vel else math.nan,
+                              heading_std_rad=head_std)
 
     def solution(self, t: float, n_rps: float = 0.0, delta_rad: float = 0.0) -> NavSolution:
         """The own-ship state at loop time t (extrapolated from the inputs' times)."""

@@ -541,7 +541,8 @@ def build_telemetry(core: VehicleCore) -> gv.Telemetry:
             h_acc_m=motion.h_acc_m, v_acc_m=motion.v_acc_m,
             lat_deg=fix.lat_deg, lon_deg=fix.lon_deg, alt_m=fix.alt_m,
             speed_mps=motion.sog_mps, course_rad=motion.cog_rad,
-            vel_acc_mps=motion.speed_acc_mps, yaw_rad=gnss_yaw))
+            vel_acc_mps=motion.speed_acc_mps, yaw_rad=gnss_yaw,
+            yaw_acc_rad=motion.heading_std_rad if math.isfinite(gnss_yaw) else math.nan))
     tinfo = gv.TargetInfo()
     tt = core.tracker.track(now)
     tgeo = core.nav.ned_to_geodetic(tt.x_m, tt.y_m) if tt is not None else None

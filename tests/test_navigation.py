@@ -443,6 +443,28 @@ def test_gst_accuracy_is_reported() -> None:
     assert nav.solution(t).h_acc_m == pytest.approx(0.05)
 
 
+def test_receiver_motion_reports_what_gps_raw_int_carries() -> None:
+    """Speed and course over ground, GST h/v accuracy, speed accuracy; NaN when stale."""
+    cfg = _cfg()
+    nav = Navigator(cfg, origin=ORIGIN)
+    t = _feed(nav, _stream(Truth(1.0, 0.0, 0.0), cfg, 2.0))
+    nav.update(GnssAccuracy(t, "bow", 0.03, 0.04, 0.1))
+    nav.update(GnssVelocity(t, "bow", 2.0, 0.5 * math.pi, 0.0, 2.0, speed_acc_mps=0.07))
+    m = nav.receiver_motion("bow", t)
+    assert m.sog_mps == pytest.approx(2.0) and m.cog_rad == pytest.approx(0.5 * math.pi)
+    assert (m.h_acc_m, m.v_acc_m, m.speed_acc_mps) == pytest.approx((0.05, 0.1, 0.07))
+    late = nav.receiver_motion("bow", t + 60.0)
+    assert math.isnan(late.sog_mps) and math.isnan(late.h_acc_m)
+    assert math.isnan(nav.receiver_motion("mast", t).sog_mps)
+
+    rel = Navigator(_cfg(heading_source="relposned"), origin=ORIGIN)
+    t = _feed(rel, _stream(Truth(1.0, 0.0, 0.0), cfg, 2.0))
+    assert rel.update(GnssHeading(t, "bow", 0.0, "ubx-relposned", 1.6, FixQuality.RTK_FIXED,
+                                  0.004))
+    assert rel.receiver_motion("bow", t).heading_std_rad == pytest.approx(0.004)
+    assert math.isnan(rel.receiver_motion("stern", t).heading_std_rad)
+
+
 _FLOATS = st.one_of(st.floats(allow_nan=True, allow_infinity=True),
                     st.floats(-2.0, 2.0), st.sampled_from([0.0, math.nan, math.inf, -math.inf]))
 _LAT = st.one_of(_FLOATS, st.floats(ORIGIN[0] - 1e-4, ORIGIN[0] + 1e-4))
