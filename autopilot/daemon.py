@@ -269,8 +269,9 @@ class Daemon:
             for _ in range(3):
                 with contextlib.suppress(Exception):
                     await link.write(frame)
-        with contextlib.suppress(OSError):
-            self.params.save(self.cfg.params_file)
+        if not self.params.integrity_problem:  # never bless values a corrupt file left
+            with contextlib.suppress(OSError):
+                self.params.save(self.cfg.params_file)
         self.log.info("safe_state", n_rps=0.0, rudder_rad=0.0, armed=False)
         eventlog.close()
 

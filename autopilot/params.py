@@ -10,10 +10,12 @@ daemon runs, so a parameter's index is stable once a ground station has read the
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import math
 import os
 import tempfile
+import time
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -171,6 +173,14 @@ class ParamStore:
 
     Defaults come from `specs`, then `defaults` (the daemon's config.toml values), then the
     persisted file at `path` if it exists. Listeners are called after every accepted change.
+
+    The file carries a SHA-256 of its values, and each save first keeps the previous good
+    generation in `<path>.bak`. A file that fails its check (torn, edited, bit-flipped, not
+    JSON) is moved aside to `<path>.corrupt-<UTC stamp>`, never overwritten; the previous
+    generation is used if it checks, else the defaults, and `integrity_problem` says so until
+    an operator sets a parameter (which writes a fresh checked file). The daemon refuses to
+    arm while it is set (a pre-arm reason and a STATUSTEXT). With `move_aside=False` (a
+    read-only listing) the file is only read.
     """
 
     def __init__(
@@ -178,6 +188,7 @@ class ParamStore:
         specs: tuple[ParamSpec, ...] = PARAMS,
         defaults: Mapping[str, float] | None = None,
         path: Path | None = None,
+        move_aside: bool = True,
     ) -> None:
         self._specs = specs
         self._index = {s.name: i for i, s in enumerate(specs)}
@@ -200,8 +211,13 @@ class ParamStore:
         self._listeners: list[Listener] = []
         self.path = path
         self.load_problems: list[str] = []
+        self.integrity_problem = ""
+        """Why the persisted values cannot be trusted (empty when they can): blocks arming."""
+        self._move_aside = move_aside
+        self._good_text: bytes | None = None
+        """The last file content that passed its check (becomes the backup at the next save)."""
         if path is not None:
-            self.load_problems = self._load(path)
+            self.load_problems = self._load_checked(path)
 
     def _check_specs(self) -> None:
         """Reject a malformed table at construction, naming the parameter."""
@@ -288,6 +304,11 @@ class ParamStore:
                 self.save(self.path)
             except OSError as exc:
                 log.error("params_save_failed", path=str(self.path), error=str(exc))
+            else:
+                if self.integrity_problem:
+                    log.warning("params_integrity_confirmed", by=name,
+                                was=self.integrity_problem)
+                    self.integrity_problem = ""
         for listener in list(self._listeners):
             try:
                 listener(name, converted)
@@ -308,27 +329,71 @@ class ParamStore:
     # --- persistence ---------------------------------------------------------------------
 
     def save(self, path: Path) -> None:
-        """Write the values that differ from the defaults to `path` atomically."""
-        changed = {n: v for n, v in self._values.items() if v != self._defaults[n]}
-        text = json.dumps({"params": changed}, indent=1, sort_keys=True) + "\n"
-        atomic_write(path, text.encode())
+        """Write the values that differ from the defaults to `path` atomically, checksummed.
 
-    def _load(self, path: Path) -> list[str]:
+        The previous good generation is written to `<path>.bak` first, so a crash at any
+        point leaves at least one file that passes its check.
+        """
+        changed = {n: v for n, v in self._values.items() if v != self._defaults[n]}
+        data = (json.dumps({"params": changed, "sha256": _digest(changed)}, indent=1,
+                           sort_keys=True) + "\n").encode()
+        path = Path(path)
+        if self._good_text is not None and self._good_text != data:
+            atomic_write(backup_path(path), self._good_text)
+        atomic_write(path, data)
+        self._good_text = data
+
+    def _load_checked(self, path: Path) -> list[str]:
+        """Load `path`, or its backup if `path` fails its check; record why it failed."""
+        path = Path(path)
+        entries, why, data = _read_checked(path)
+        if entries is not None:
+            self._good_text = data
+            return self._load(path, entries)
+        if why == "missing":
+            bak = backup_path(path)
+            entries, _bak_why, data = _read_checked(bak)
+            if entries is None:
+                return []  # first run: no file, no backup
+            self._set_integrity(f"params file {path.name} missing; previous generation used")
+            self._good_text = data
+            return [f"{path}: {self.integrity_problem}", *self._load(bak, entries)]
+        moved = self._quarantine(path)
+        bak = backup_path(path)
+        entries, _bak_why, data = _read_checked(bak)
+        where = f"moved to {moved.name}" if moved is not None else "left in place"
+        if entries is not None:
+            self._set_integrity(f"params file {path.name} {why}, {where}; "
+                                "previous generation used")
+            self._good_text = data
+            return [f"{path}: {self.integrity_problem}", *self._load(bak, entries)]
+        self._set_integrity(f"params file {path.name} {why}, {where}; defaults used")
+        return [f"{path}: {self.integrity_problem}"]
+
+    def _set_integrity(self, problem: str) -> None:
+        self.integrity_problem = problem
+        log.error("params_file_corrupt", problem=problem)
+
+    def _quarantine(self, path: Path) -> Path | None:
+        """Move a file that failed its check aside (never overwrite it); None if not moved."""
+        if not self._move_aside:
+            return None
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+        target = path.with_name(f"{path.name}.corrupt-{stamp}")
+        n = 1
+        while target.exists():
+            n += 1
+            target = path.with_name(f"{path.name}.corrupt-{stamp}-{n}")
+        try:
+            os.replace(path, target)
+        except OSError as exc:
+            log.error("params_file_move_failed", path=str(path), error=str(exc))
+            return None
+        return target
+
+    def _load(self, path: Path, entries: dict[str, object]) -> list[str]:
         """Apply the persisted values; skip (and log) anything bad; return the problems."""
         problems: list[str] = []
-        try:
-            raw = json.loads(path.read_text())
-        except FileNotFoundError:
-            return problems
-        except (OSError, ValueError) as exc:  # also not UTF-8, not JSON, a 5000-digit integer
-            problems.append(f"{path}: unreadable ({exc}); using defaults")
-            log.warning("params_file_unreadable", path=str(path), error=str(exc))
-            return problems
-        entries = raw.get("params") if isinstance(raw, dict) else None
-        if not isinstance(entries, dict):
-            problems.append(f"{path}: no 'params' table; using defaults")
-            log.warning("params_file_malformed", path=str(path))
-            return problems
         candidate = dict(self._values)
         for name, value in entries.items():
             if name not in self._index:
@@ -362,6 +427,52 @@ class ParamStore:
             cells = [r[i].ljust(widths[i]) for i in range(5)]
             lines.append("  ".join([*cells, r[5]]).rstrip())
         return "\n".join(lines)
+
+
+def backup_path(path: Path) -> Path:
+    """Where the previous good generation of a params file is kept."""
+    path = Path(path)
+    return path.with_name(path.name + ".bak")
+
+
+def _digest(entries: Mapping[str, object]) -> str:
+    """SHA-256 of the values in a canonical JSON form (what the file's "sha256" holds)."""
+    canonical = json.dumps(entries, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(canonical.encode()).hexdigest()
+
+
+def _read_checked(path: Path) -> tuple[dict[str, object] | None, str, bytes]:
+    """(entries, "", raw bytes) for a file that passes its check, else (None, why, b"").
+
+    A file without a "sha256" (written before files were checked) is taken entry by entry.
+    """
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return None, "missing", b""
+    except OSError as exc:
+        return None, f"unreadable ({exc.strerror})", b""
+    try:
+        raw = json.loads(data.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError) as exc:  # also a 5000-digit integer
+        return None, f"not valid JSON ({_short(exc)})", b""
+    entries = raw.get("params") if isinstance(raw, dict) else None
+    if not isinstance(entries, dict):
+        return None, "has no 'params' table", b""
+    digest = raw.get("sha256")
+    if digest is not None:
+        try:
+            expected = _digest(entries)
+        except (TypeError, ValueError):
+            expected = ""
+        if digest != expected:
+            return None, "fails its checksum", b""
+    return entries, "", data
+
+
+def _short(exc: Exception) -> str:
+    text = " ".join(str(exc).split())
+    return text if len(text) <= 80 else text[:77] + "..."
 
 
 def _fmt(value: float) -> str:

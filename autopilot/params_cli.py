@@ -28,7 +28,7 @@ def main(args: argparse.Namespace) -> int:
         for line in exc.problems:
             print(line, file=sys.stderr)
         return 2
-    store = ParamStore(defaults=param_defaults(cfg), path=cfg.params_file)
+    store = ParamStore(defaults=param_defaults(cfg), path=cfg.params_file, move_aside=False)
     for problem in store.load_problems:
         print(f"{cfg.params_file}: {problem}", file=sys.stderr)
     print(store.format_table())

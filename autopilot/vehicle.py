@@ -53,6 +53,8 @@ FEEDBACK_TOLERANCE_RPS = 0.25
 FEEDBACK_TOLERANCE_RAD = math.radians(5.0)
 FEEDBACK_DISAGREE_S = 3.0
 """The board's measured n/δ may lag the setpoint; disagreeing longer than this is a fault."""
+PREARM_REPEAT_S = 30.0
+"""A standing pre-arm problem (a corrupt params file) is re-announced this often, disarmed."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -122,6 +124,8 @@ class VehicleCore:
         self.announced = 0
         """Announcements made (each is one event in the log and one STATUSTEXT)."""
         self.now_s = 0.0
+        self._integrity_said_t = -math.inf
+        self._integrity_said_gcs = 0
 
     # ---- wiring ----------------------------------------------------------------------
     def _announce(self, severity: int, text: str, **context: Any) -> None:
@@ -237,6 +241,8 @@ class VehicleCore:
         now = self.now_s
         sol = self.nav.solution(now)
         reasons = []
+        if self.params.integrity_problem:
+            reasons.append(self.params.integrity_problem)
         if not sol.fix_age_s <= float(self._p("FS_GNSS_TMO")):
             reasons.append("no GNSS fix")
         elif not sol.heading_age_s <= float(self._p("FS_HDG_TMO")):
@@ -351,11 +357,24 @@ class VehicleCore:
         """One T_c step: sample → events → transition → control → publish."""
         self.now_s = now_s
         self._apply_params()
+        self._say_integrity(now_s)
         own, target, health = self._sample(now_s)
         events = self.monitor.update(health, self.settings())
         self._transition(events)
         command = self._control(now_s, own, target)
         return self._publish(now_s, command, own, target, health)
+
+    def _say_integrity(self, now_s: float) -> None:
+        """Announce a corrupt params file at start, to each newly heard GCS, and every 30 s."""
+        problem = self.params.integrity_problem
+        if not problem or self.armed_:
+            return
+        heard = self.gcs_heartbeat.count > 0 and self._integrity_said_gcs == 0
+        if heard or now_s - self._integrity_said_t >= PREARM_REPEAT_S:
+            self._integrity_said_t = now_s
+            self._integrity_said_gcs = self.gcs_heartbeat.count
+            self._announce(SEV_CRITICAL, f"PreArm: {problem}", kind="params_corrupt",
+                           problem=problem)
 
     def _sample(self, now_s: float) -> tuple[OwnShip | None, TargetTrack | None, Health]:
         """Read every input with its age."""
