@@ -6,20 +6,25 @@ import argparse
 import sys
 from collections.abc import Callable, Sequence
 
-from autopilot.config import ConfigError, load_config
+from autopilot.config import ConfigError, config_warnings, load_config
 
 Handler = Callable[[argparse.Namespace], int]
 
 
 def _config_check(args: argparse.Namespace) -> int:
-    """Validate a config file: one 'config OK' line, or one line per problem and exit 2."""
+    """Validate a config file: one 'config OK' line, or one line per problem and exit 2.
+
+    Devices absent right now are a warning line each (they may be plugged in later).
+    """
     try:
-        load_config(args.path)
+        cfg = load_config(args.path)
     except ConfigError as exc:
         for line in exc.problems:
             print(f"{args.path}: {line}" if not line.startswith(str(args.path)) else line,
                   file=sys.stderr)
         return 2
+    for line in config_warnings(cfg):
+        print(f"{args.path}: warning: {line}", file=sys.stderr)
     print("config OK")
     return 0
 

@@ -6,7 +6,12 @@ line per problem, each naming the key and the rule it breaks; nothing half-valid
 
 from __future__ import annotations
 
+import ipaddress
 import math
+import os
+import re
+import socket
+import stat
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -100,7 +105,7 @@ class ControlConfig:
     """The controller and its defaults (tunable at run time as parameters)."""
 
     controller: str = _f("bompc", choices=("bompc", "pid"))
-    period_s: float = _f(1.0, gt=0.0, le=10.0)
+    period_s: float = _f(1.0, ge=0.05, le=10.0, doc="T_c: a solve must fit in it")
     d1_m: float = _f(7.0, gt=0.0)
     d2_m: float = _f(3.0, gt=0.0)
     d_t_m_per_rad: float = _f(0.0, ge=0.0)
@@ -129,8 +134,8 @@ class LoggingConfig:
 
     dir: str = _f("logs")
     level: str = _f("info", choices=("debug", "info", "warning", "error"))
-    rotate_mb: float = _f(50.0, gt=0.0)
-    keep: int = _f(10, ge=1)
+    rotate_mb: float = _f(50.0, ge=0.01, le=10240.0)
+    keep: int = _f(10, ge=1, le=1000)
 
 
 @dataclass(frozen=True)
@@ -417,8 +422,29 @@ def _check_paths(cfg: Config, problems: list[str]) -> None:
     if key_file and _expands("gcs.signing_key_file", key_file, problems):
         key_path = cfg.resolve(key_file)
         if not key_path.is_file():
-            problems.append(f"gcs.signing_key_file: file not found ({str(key_path)!r})")
-    _expands("logging.dir", cfg.logging.dir, problems)
+            what = "not a file" if key_path.exists() else "file not found"
+            problems.append(f"gcs.signing_key_file: {what} ({str(key_path)!r})")
+        else:
+            from autopilot.signing import SigningKeyError, load_key
+
+            try:
+                load_key(key_path)
+            except SigningKeyError as exc:
+                problems.append(f"gcs.signing_key_file: {_one_line(exc, str(key_path))}")
+    if _expands("logging.dir", cfg.logging.dir, problems):
+        _check_log_dir(cfg.resolve(cfg.logging.dir), problems)
+
+
+def _check_log_dir(path: Path, problems: list[str]) -> None:
+    """The log folder is a folder the daemon can write, or can be made in one it can."""
+    probe = path
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir():
+        named = "is" if probe == path else f"would be inside {str(probe)!r}, which is"
+        problems.append(f"logging.dir: {str(path)!r} {named} not a folder")
+    elif not os.access(probe, os.W_OK | os.X_OK):
+        problems.append(f"logging.dir: {str(probe)!r} is not writable")
 
 
 def _check_links(cfg: Config, problems: list[str]) -> None:
@@ -426,6 +452,7 @@ def _check_links(cfg: Config, problems: list[str]) -> None:
     from autopilot.gcs_transport import LinkEndpoint
     from drivers.transport import parse_url
 
+    before = len(problems)
     urls = {"gnss.bow.url": cfg.gnss.bow.url, "gnss.stern.url": cfg.gnss.stern.url,
             "actuators.url": cfg.actuators.url, "target.url": cfg.target.url}
     for key, url in urls.items():
@@ -435,6 +462,8 @@ def _check_links(cfg: Config, problems: list[str]) -> None:
             parse_url(url)
         except ValueError as exc:  # BadUrlError, or int() of a digit str.isdigit() admits
             problems.append(f"{key}: {_one_line(exc, url)}")
+        else:
+            _check_device_url(key, url, problems)
     if not cfg.gcs.endpoints:
         problems.append("gcs.endpoints: needs at least one endpoint")
     for text in cfg.gcs.endpoints:
@@ -442,6 +471,146 @@ def _check_links(cfg: Config, problems: list[str]) -> None:
             LinkEndpoint.parse(text)
         except ValueError as exc:  # EndpointError, or as above
             problems.append(f"gcs.endpoints: {_one_line(exc, text)}")
+        else:
+            _check_endpoint(text, problems)
+    if len(problems) == before:  # every URL parsed: compare them
+        _check_unique_links(cfg, problems)
+
+
+_LABEL = r"(?!-)[A-Za-z0-9-]{1,63}(?<!-)"
+_HOSTNAME = re.compile(rf"^(?=.{{1,253}}$){_LABEL}(\.{_LABEL})*\.?$")
+_BAUD_TYPO = re.compile(r"^(.+):([A-Za-z0-9_]+)$")
+
+
+def _check_host(key: str, text: str, host: str, problems: list[str]) -> None:
+    """A host is an IP literal, or a well-formed name that resolves now."""
+    if host.startswith("[") and host.endswith("]"):
+        host = host[1:-1]
+    if ":" in host:  # IPv6 literal
+        try:
+            ipaddress.IPv6Address(host.split("%", 1)[0])
+        except ValueError:
+            problems.append(f"{key}: {text!r}: host {host!r} is not an IPv6 address")
+        return
+    if re.fullmatch(r"[0-9.]+", host):
+        try:
+            ipaddress.IPv4Address(host)
+        except ValueError:
+            problems.append(f"{key}: {text!r}: host {host!r} is not an IPv4 address")
+        return
+    if not _HOSTNAME.match(host):
+        hint = " (no '//' after the scheme)" if host.startswith("/") else ""
+        problems.append(f"{key}: {text!r}: host {host!r} is not an address or host name{hint}")
+        return
+    try:
+        socket.getaddrinfo(host, None)
+    except (OSError, UnicodeError):
+        problems.append(f"{key}: {text!r}: host {host!r} does not resolve")
+
+
+def _serial_problem(key: str, text: str, path: str, problems: list[str]) -> None:
+    """A serial device: a typo'd baud or a path that can never be a serial device."""
+    p = Path(path)
+    typo = _BAUD_TYPO.match(path)
+    if typo and not p.exists() and not typo[2].isdigit():
+        problems.append(f"{key}: {text!r}: baud {typo[2]!r} is not a number")
+        return
+    try:
+        mode = p.stat().st_mode
+    except OSError:
+        return  # absent now: a warning (config_warnings), it may be plugged in later
+    if not stat.S_ISCHR(mode):
+        kind = "a folder" if stat.S_ISDIR(mode) else "a regular file" if stat.S_ISREG(
+            mode) else "not a character device"
+        problems.append(f"{key}: {text!r}: {path!r} is {kind}, not a serial device")
+
+
+def _check_device_url(key: str, url: str, problems: list[str]) -> None:
+    """A device URL that parsed: its host or its serial device path."""
+    from drivers.transport import parse_url
+
+    ep = parse_url(url)
+    if ep.scheme == "serial":
+        _serial_problem(key, url, ep.path, problems)
+    elif ep.scheme in ("tcp", "udpout", "tcpin", "udpin"):
+        _check_host(key, url, ep.host, problems)
+
+
+def _check_endpoint(text: str, problems: list[str]) -> None:
+    """A ground-station endpoint that parsed: its host or its serial device path."""
+    from autopilot.gcs_transport import LinkEndpoint
+
+    ep = LinkEndpoint.parse(text)
+    if ep.kind == "serial":
+        _serial_problem("gcs.endpoints", text, ep.device, problems)
+    else:
+        _check_host("gcs.endpoints", text, ep.host, problems)
+
+
+def _listeners(cfg: Config) -> list[tuple[str, str, str, str, int]]:
+    """(key, text, protocol, host, port) of every socket the daemon binds, and every device."""
+    from autopilot.gcs_transport import LinkEndpoint
+    from drivers.transport import parse_url
+
+    out: list[tuple[str, str, str, str, int]] = []
+    for key, url in (("gnss.bow.url", cfg.gnss.bow.url), ("gnss.stern.url", cfg.gnss.stern.url),
+                     ("actuators.url", cfg.actuators.url), ("target.url", cfg.target.url)):
+        if not url:
+            continue
+        ep = parse_url(url)
+        if ep.scheme == "serial":
+            out.append((key, url, "serial", os.path.realpath(ep.path), 0))
+        elif ep.scheme in ("udpin", "tcpin"):
+            out.append((key, url, ep.scheme[:3], ep.host, ep.port))
+    for text in cfg.gcs.endpoints:
+        le = LinkEndpoint.parse(text)
+        if le.kind == "serial":
+            out.append(("gcs.endpoints", text, "serial", os.path.realpath(le.device), 0))
+        elif le.kind in ("udpin", "tcpin"):
+            out.append(("gcs.endpoints", text, le.kind[:3], le.host, le.port))
+    return out
+
+
+def _check_unique_links(cfg: Config, problems: list[str]) -> None:
+    """No two links bind the same port (a wildcard host overlaps every host) or open one device."""
+    seen: list[tuple[str, str, str, str, int]] = []
+    for item in _listeners(cfg):
+        key, text, proto, host, port = item
+        for other in seen:
+            if proto != other[2]:
+                continue
+            if proto == "serial":
+                clash = host == other[3]
+            else:
+                wild = {"0.0.0.0", "::", ""}
+                clash = port != 0 and port == other[4] and (
+                    host == other[3] or host in wild or other[3] in wild)
+            if clash:
+                what = "device" if proto == "serial" else f"{proto.upper()} port {port}"
+                problems.append(f"{key}: {text!r} uses the same {what} as {other[0]} "
+                                f"{other[1]!r} (duplicated endpoint)")
+                break
+        else:
+            seen.append(item)
+
+
+def config_warnings(cfg: Config) -> list[str]:
+    """Lines about a usable config that the operator should know: devices absent right now."""
+    from autopilot.gcs_transport import LinkEndpoint
+    from drivers.transport import parse_url
+
+    out: list[str] = []
+    devices = [(k, u, parse_url(u).path) for k, u in (
+        ("gnss.bow.url", cfg.gnss.bow.url), ("gnss.stern.url", cfg.gnss.stern.url),
+        ("actuators.url", cfg.actuators.url), ("target.url", cfg.target.url))
+        if u and parse_url(u).scheme == "serial"]
+    devices += [("gcs.endpoints", t, LinkEndpoint.parse(t).device) for t in cfg.gcs.endpoints
+                if LinkEndpoint.parse(t).kind == "serial"]
+    for key, text, path in devices:
+        if not os.path.exists(path):
+            out.append(f"{key}: {text!r}: device {path!r} is absent now (the link retries "
+                       "until it is plugged in)")
+    return out
 
 
 def _one_line(exc: ValueError, text: str) -> str:
@@ -479,4 +648,6 @@ def load_config(path: str | Path) -> Config:
         raise ConfigError([f"{p}: not UTF-8 text (byte {exc.start}: {exc.reason})"]) from None
     except OSError as exc:
         raise ConfigError([f"{p}: cannot read ({exc.strerror})"]) from None
+    if not re.sub(r"#[^\n]*", "", text).strip():
+        raise ConfigError([f"{p}: no settings (an empty file configures no device)"])
     return parse_config(text, p.resolve())

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from autopilot import eventlog
-from autopilot.config import Config, ConfigError, load_config, param_defaults
+from autopilot.config import Config, ConfigError, config_warnings, load_config, param_defaults
 from autopilot.gcs import GcsLink
 from autopilot.params import ParamStore, atomic_write
 from autopilot.vehicle import VehicleCore
@@ -296,6 +296,8 @@ def main(args: argparse.Namespace) -> int:
             print(f"{args.config}: {line}" if not line.startswith(str(args.config)) else line,
                   file=sys.stderr)
         return 2
+    for line in config_warnings(cfg):
+        print(f"{args.config}: warning: {line}", file=sys.stderr)
     log_dir = Path(args.log_dir) if args.log_dir else None
     daemon = Daemon(cfg, log_dir=log_dir)
     return asyncio.run(daemon.run())

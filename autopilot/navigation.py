@@ -45,7 +45,7 @@ STATUSES = ("dual", "relposned", "hdt", "single-bow", "single-stern", "no-headin
 _SPEED_MAX_MPS = 100.0
 _ALT_RANGE_M = (-1.0e4, 1.0e5)
 _ANGLE_MAX_RAD = 4.0 * math.pi
-_MIN_BASELINE_M = 0.2
+MIN_BASELINE_M = 0.2
 """Antennas closer than this in the body give no usable baseline heading."""
 
 
@@ -407,7 +407,7 @@ class Navigator:
             other = self._rx["stern" if rx.name == "bow" else "bow"]
             bx, by = rx.ant_x_m - other.ant_x_m, rx.ant_y_m - other.ant_y_m
             expected = math.hypot(bx, by)
-            if expected < _MIN_BASELINE_M:
+            if expected < MIN_BASELINE_M:
                 self.rejected_heading += 1
                 return False
             if base is not None and abs(base - expected) > self.baseline_tol_m:
@@ -476,7 +476,7 @@ class Navigator:
             pb, ps = self._antenna_ne(bow, t_pair), self._antenna_ne(stern, t_pair)
             dn, de = pb[0] - ps[0], pb[1] - ps[1]
             expected = math.hypot(bx, by)
-            if (expected >= _MIN_BASELINE_M
+            if (expected >= MIN_BASELINE_M
                     and abs(math.hypot(dn, de) - expected) <= self.baseline_tol_m):
                 psi = math.atan2(de, dn) - math.atan2(by, bx)
                 return _Heading("dual", wrap_2pi(psi), t_pair, users)
