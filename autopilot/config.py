@@ -425,7 +425,7 @@ def _check_paths(cfg: Config, problems: list[str]) -> None:
             what = "not a file" if key_path.exists() else "file not found"
             problems.append(f"gcs.signing_key_file: {what} ({str(key_path)!r})")
         else:
-            from autopilot.signing import SigningKeyError, load_key
+            from autopilot.gcs.signing import SigningKeyError, load_key
 
             try:
                 load_key(key_path)
@@ -449,7 +449,7 @@ def _check_log_dir(path: Path, problems: list[str]) -> None:
 
 def _check_links(cfg: Config, problems: list[str]) -> None:
     """Every device URL and ground-station endpoint is one its transport can open."""
-    from autopilot.gcs_transport import LinkEndpoint
+    from autopilot.gcs.transport import LinkEndpoint
     from drivers.transport import parse_url
 
     before = len(problems)
@@ -538,7 +538,7 @@ def _check_device_url(key: str, url: str, problems: list[str]) -> None:
 
 def _check_endpoint(text: str, problems: list[str]) -> None:
     """A ground-station endpoint that parsed: its host or its serial device path."""
-    from autopilot.gcs_transport import LinkEndpoint
+    from autopilot.gcs.transport import LinkEndpoint
 
     ep = LinkEndpoint.parse(text)
     if ep.kind == "serial":
@@ -549,7 +549,7 @@ def _check_endpoint(text: str, problems: list[str]) -> None:
 
 def _listeners(cfg: Config) -> list[tuple[str, str, str, str, int]]:
     """(key, text, protocol, host, port) of every socket the daemon binds, and every device."""
-    from autopilot.gcs_transport import LinkEndpoint
+    from autopilot.gcs.transport import LinkEndpoint
     from drivers.transport import parse_url
 
     out: list[tuple[str, str, str, str, int]] = []
@@ -596,7 +596,7 @@ def _check_unique_links(cfg: Config, problems: list[str]) -> None:
 
 def config_warnings(cfg: Config) -> list[str]:
     """Lines about a usable config that the operator should know: devices absent right now."""
-    from autopilot.gcs_transport import LinkEndpoint
+    from autopilot.gcs.transport import LinkEndpoint
     from drivers.transport import parse_url
 
     out: list[str] = []
