@@ -43,6 +43,8 @@ class Health:
     gcs_seen: bool
     controller_failures: int
     """Consecutive controller steps that were held (failed or non-finite solve)."""
+    fix_conflict: bool = False
+    """The antennas' fixes disagree with the known baseline or the heading (a false fix)."""
     inputs_seen: frozenset[str] = frozenset({"gnss", "heading", "target", "actuator"})
     """Inputs heard at least once since start. A failsafe is for losing an input: before an
     input is first heard, the pre-arm checks and mode-entry checks say so instead."""
@@ -94,6 +96,8 @@ TABLE: tuple[Failsafe, ...] = (
              "FS_GNSS_TMO", "a usable fix again"),
     Failsafe("GNSS Degraded", lambda h, s: h.fix_age_s <= s.gnss_timeout_s and h.fix_degraded,
              _warn, frozenset(), "immediate", "RTK quality and both antennas back"),
+    Failsafe("GNSS Conflict", lambda h, s: h.fix_conflict, _warn, frozenset(), "immediate",
+             "a fix pair agreeing with the baseline and heading again"),
     Failsafe("Heading", lambda h, s: "heading" in h.inputs_seen
              and h.heading_age_s > s.heading_timeout_s, _hold, AUTONOMOUS,
              "FS_HDG_TMO", "a heading again"),

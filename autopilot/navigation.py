@@ -47,6 +47,9 @@ _ALT_RANGE_M = (-1.0e4, 1.0e5)
 _ANGLE_MAX_RAD = 4.0 * math.pi
 MIN_BASELINE_M = 0.2
 """Antennas closer than this in the body give no usable baseline heading."""
+_SIGMA_BY_QUALITY_M = {FixQuality.RTK_FIXED: 0.03, FixQuality.RTK_FLOAT: 0.3,
+                       FixQuality.DGPS: 0.7, FixQuality.SINGLE: 1.5}
+"""Horizontal 1σ assumed for a fix of this quality when the receiver reports no GST."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,6 +82,9 @@ class NavSolution:
 
     antennas: int = 0
     """How many antennas' fixes the solution uses (0, 1 or 2)."""
+    conflict: str = ""
+    """Why the two antennas' fixes disagree with the known baseline or the heading (empty
+    when they agree); the suspect antenna is left out of the solution while it lasts."""
 
     @property
     def degraded(self) -> bool:
@@ -118,6 +124,8 @@ class _Receiver:
     head_std_rad: float | None = None
     acc_t: float = -math.inf
     acc_h_m: float = math.nan
+    suspect: str = ""
+    """Why this antenna's fixes are held to be false (cross-check); empty when trusted."""
     track: deque[tuple[float, float, float]] = field(default_factory=deque)
     """Recent good fixes (t, x, y) for a velocity when the receiver sends none."""
 
@@ -183,6 +191,7 @@ class Navigator:
         jump_speed_max_mps: float = 15.0,
         jump_misses_before_reset: int = 5,
         baseline_tol_m: float = 0.3,
+        bearing_tol_deg: float = 20.0,
     ) -> None:
         """Set up from the GNSS config; a fix counts for ``timeout_s`` (the failsafe timeout).
 
@@ -194,6 +203,13 @@ class Navigator:
         (a real relocation, not a spike). ``baseline_tol_m`` is how far the measured bow−stern
         distance may be from the configured one for a baseline heading. ``rate_window_s`` is
         the span of the least-squares heading fit that gives r (and smooths ψ).
+
+        Cross-check: whenever a fix is taken while the partner antenna's is fresh, the pair
+        must be ``baseline_tol_m`` from the configured baseline length and its bearing within
+        ``bearing_tol_deg`` of the heading solution (the receiver's heading, or the dual
+        heading's fit carried forward by r). The fix that first breaks a consistent pair marks
+        its antenna suspect (both, if no pair has been consistent yet); a suspect antenna is
+        left out of the solution, and `NavSolution.conflict` says why, until a pair agrees.
         """
         self.cfg = gnss_cfg
         self.timeout_s = timeout_s
@@ -205,6 +221,10 @@ class Navigator:
         self.jump_speed_max_mps = jump_speed_max_mps
         self.jump_misses_before_reset = max(1, jump_misses_before_reset)
         self.baseline_tol_m = baseline_tol_m
+        self.bearing_tol_rad = math.radians(bearing_tol_deg)
+        self._pair_agreed = False
+        self.conflicts = 0
+        """Times a fix broke an agreeing antenna pair (a false fix flagged)."""
         self._rx = {
             "bow": _Receiver("bow", gnss_cfg.bow.antenna_x_m, gnss_cfg.bow.antenna_y_m),
             "stern": _Receiver("stern", gnss_cfg.stern.antenna_x_m, gnss_cfg.stern.antenna_y_m),
@@ -321,9 +341,74 @@ class Navigator:
         while rx.track and rx.track[0][0] < msg.t - self.rate_window_s:
             rx.track.popleft()
         self.accepted += 1
+        self._cross_check(rx, msg.t)
         if self._epoch_complete(rx):
             self._sample_heading(msg.t, "dual")
         return True
+
+    def _cross_check(self, rx: _Receiver, t: float) -> None:
+        """Check a new fix against the partner's: baseline length and bearing (see __init__)."""
+        other = self._rx["stern" if rx.name == "bow" else "bow"]
+        bow, stern = self._rx["bow"], self._rx["stern"]
+        bx, by = bow.ant_x_m - stern.ant_x_m, bow.ant_y_m - stern.ant_y_m
+        expected = math.hypot(bx, by)
+        if expected < MIN_BASELINE_M or not self._fresh(other, t):
+            return
+        pb, ps = self._antenna_ne(bow, t), self._antenna_ne(stern, t)
+        dn, de = pb[0] - ps[0], pb[1] - ps[1]
+        measured = math.hypot(dn, de)
+        sigma = math.hypot(self._sigma(bow, t), self._sigma(stern, t))
+        why = ""
+        if abs(measured - expected) > self.baseline_tol_m + 3.0 * sigma:
+            why = f"baseline {measured:.1f} m, not {expected:.2f} m"
+        else:
+            ref = self._reference_heading(t)
+            psi = math.atan2(de, dn) - math.atan2(by, bx)
+            tol = self.bearing_tol_rad + math.atan2(3.0 * sigma, expected)
+            if ref is not None and abs(_angle_diff(psi, ref)) > tol:
+                why = (f"baseline bearing {math.degrees(abs(_angle_diff(psi, ref))):.0f} deg "
+                       "off the heading")
+        if not why:
+            bow.suspect = stern.suspect = ""
+            self._pair_agreed = True
+            return
+        if bow.suspect or stern.suspect:
+            for r in (bow, stern):
+                if r.suspect:
+                    r.suspect = why
+            return
+        self.conflicts += 1
+        if self._pair_agreed:
+            rx.suspect = why  # this fix broke a pair that agreed: it is the false one
+        else:
+            bow.suspect = stern.suspect = why  # never agreed: no way to tell which
+
+    def _sigma(self, rx: _Receiver, t: float) -> float:
+        """The antenna's horizontal 1σ: its GST if fresh, else what its quality implies."""
+        if t - rx.acc_t <= self.timeout_s and math.isfinite(rx.acc_h_m):
+            return rx.acc_h_m
+        return _SIGMA_BY_QUALITY_M.get(rx.good_quality, 1.5)
+
+    def _reference_heading(self, t: float) -> float | None:
+        """The heading a new baseline must agree with: the receiver's, the dual fit's, or
+        (one antenna suspect) the other antenna's course over ground."""
+        if self.cfg.heading_source != "baseline":
+            heads = [r for r in self._rx.values() if t - r.head_t <= self.heading_timeout_s]
+            return max(heads, key=lambda r: r.head_t).head_rad if heads else None
+        fit = self._fit("dual")
+        if fit is not None and 0.0 <= t - fit[0] <= self.heading_timeout_s:
+            return fit[1] + fit[2] * (t - fit[0])
+        # While one antenna is suspect: the other's course over ground, if it has one.
+        h = self._heading_at(t)
+        return h.psi if h.label.startswith("single") else None
+
+    def conflict(self, t: float) -> str:
+        """Why the antennas disagree now ("" when they agree or only one is there)."""
+        parts = [f"{r.name} {r.suspect}" for r in self._rx.values()
+                 if r.suspect and self._fresh(r, t)]
+        parts += [f"{r.name} fix jumped {r.misses}x" for r in self._rx.values()
+                  if r.misses >= 2 and t - r.good_t <= self.timeout_s]
+        return "; ".join(parts)
 
     def _epoch_complete(self, rx: _Receiver) -> bool:
         """False while the partner antenna's fix of this epoch is still to come.
@@ -460,7 +545,7 @@ class Navigator:
 
     def _heading_at(self, t: float) -> _Heading:
         """The best heading available at t, walking the degradation ladder."""
-        users = tuple(rx for rx in self._rx.values() if self._fresh(rx, t))
+        users = tuple(rx for rx in self._rx.values() if self._fresh(rx, t) and not rx.suspect)
         if not users:
             return _Heading("no-fix", None, -math.inf, ())
         wanted = self.cfg.heading_source
@@ -541,9 +626,10 @@ class Navigator:
             return NavSolution(math.nan, None, False, math.inf, "no-fix", FixQuality.NONE,
                                math.inf, math.inf, None, bow_fix, stern_fix)
         h = self._heading_at(t)
+        conflict = self.conflict(t)
         if not h.users:
             return NavSolution(t, None, False, math.inf, "no-fix", FixQuality.NONE,
-                               math.inf, math.inf, None, bow_fix, stern_fix)
+                               math.inf, math.inf, None, bow_fix, stern_fix, conflict=conflict)
         quality = min(rx.good_quality for rx in h.users)
         fix_age = max(0.0, t - max(rx.good_t for rx in h.users))
         accs = [rx.acc_h_m for rx in h.users
@@ -554,14 +640,14 @@ class Navigator:
             n, e = (sum(a[i] for a in ants) / len(ants) for i in (0, 1))
             return NavSolution(t, None, False, fix_age, h.label, quality, fix_age, math.inf,
                                self.ned_to_geodetic(n, e), bow_fix, stern_fix, h_acc,
-                               len(h.users))
+                               len(h.users), conflict)
         own = self._own(t, h, n_rps, delta_rad)
         heading_age = max(0.0, t - h.t_s)
         age = max(fix_age, heading_age)
         pos = self.ned_to_geodetic(own.x_m, own.y_m) if own is not None else None
         valid = own is not None and age <= self.timeout_s and quality >= self.min_quality
         return NavSolution(t, own, valid, age, h.label, quality, fix_age, heading_age, pos,
-                           bow_fix, stern_fix, h_acc, len(h.users))
+                           bow_fix, stern_fix, h_acc, len(h.users), conflict)
 
     def _own(self, t: float, h: _Heading, n_rps: float, delta_rad: float) -> OwnShip | None:
         """OwnShip at the reference point from a heading and the antennas in use."""

@@ -249,6 +249,8 @@ class VehicleCore:
             reasons.append("no heading")
         elif not sol.valid:
             reasons.append(f"navigation {sol.status}")
+        if sol.conflict:
+            reasons.append(f"GNSS conflict: {sol.conflict}")
         fb = self.feedback
         if not fb.fresh(now, float(self._p("FS_ACT_TMO"))):
             reasons.append("no actuator link")
@@ -400,6 +402,7 @@ class VehicleCore:
             fix_degraded=sol.degraded or (sol.status != "no-fix"
                                           and sol.quality < FixQuality.RTK_FIXED),
             heading_age_s=sol.heading_age_s,
+            fix_conflict=bool(sol.conflict),
             target_age_s=self.tracker.age_s(now_s),
             actuator_age_s=self.feedback.age_s(now_s),
             actuator_fault=fault,
@@ -582,6 +585,7 @@ def build_telemetry(core: VehicleCore) -> gv.Telemetry:
         prop_max_rps=core.n_limit_rps, rudder_max_rad=core.rudder_limit_rad,
         supply_voltage_v=fb.supply_v if fb else math.nan,
         health_gps=gv.SensorHealth(gnss_present, gnss_present, "GNSS" not in fs and
+                                   "GNSS Conflict" not in fs and
                                    health is not None and math.isfinite(health.fix_age_s)),
         health_heading=gv.SensorHealth(gnss_present, gnss_present, "Heading" not in fs and
                                        health is not None and

@@ -21,7 +21,7 @@ from collections.abc import Callable
 
 import pynmea2
 
-from drivers.errors import DecodeError, UnsupportedMessageError
+from drivers.errors import DecodeError, InvalidValueError, UnsupportedMessageError
 from drivers.framing import StreamDecoder, as_float, as_int, parse_nmea, render_nmea
 from drivers.messages import (
     KNOT_MPS,
@@ -75,7 +75,10 @@ def lat_lon_deg(sentence: pynmea2.NMEASentence) -> tuple[float, float]:
         raise DecodeError(f"hemisphere {sentence.lat_dir!r}/{sentence.lon_dir!r} is not N/S E/W")
     if not (_DM.match(sentence.lat) and _DM.match(sentence.lon)):
         raise DecodeError(f"position {sentence.lat!r},{sentence.lon!r} is not ddmm.mmm")
-    return float(sentence.latitude), float(sentence.longitude)
+    lat, lon = float(sentence.latitude), float(sentence.longitude)
+    if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+        raise InvalidValueError(f"position {lat:g}°, {lon:g}° outside ±90°, ±180°")
+    return lat, lon
 
 
 def _decode_gga(s: pynmea2.GGA, t: float, receiver: str) -> list[GnssMessage]:
@@ -111,9 +114,15 @@ def _velocity(
 
 
 def _decode_rmc(s: pynmea2.RMC, t: float, receiver: str) -> list[GnssMessage]:
-    """RMC → GnssVelocity when the fix is valid (RMC's position is left to GGA)."""
+    """RMC → GnssVelocity when the fix is valid (RMC's position is left to GGA).
+
+    The position is still checked: an absurd field (latitude 400°) means the receiver's
+    output cannot be trusted, so the whole sentence is refused, its velocity with it.
+    """
     if s.status != "A" or s.mode_indicator == "N":
         return []
+    if s.lat or s.lon or s.lat_dir or s.lon_dir:
+        lat_lon_deg(s)
     if s.spd_over_grnd is None:
         return []
     speed = as_float(s.spd_over_grnd, "spd_over_grnd") * KNOT_MPS

@@ -5,7 +5,9 @@ the checksum check live in `drivers.framing`; the mixed NMEA + UBX stream decode
 `drivers.gnss.GnssDecoder`). Encoding builds real frames with ``pyubx2.UBXMessage``.
 
 NAV-PVT gives a position and a velocity when ``gnssFixOk`` is set, ``fixType`` is 2-D,
-3-D or GNSS+DR and ``invalidLlh`` is clear. Quality: ``carrSoln`` 2 → RTK_FIXED,
+3-D or GNSS+DR and ``invalidLlh`` is clear. An absurd field (a latitude beyond ±90°, a
+speed that disagrees with its own N/E components) refuses the whole epoch: position and
+velocity together. Quality: ``carrSoln`` 2 → RTK_FIXED,
 1 → RTK_FLOAT, else ``diffSoln`` → DGPS, else SINGLE. NAV-PVT has no HDOP (hdop=None).
 
 NAV-RELPOSNED (version 1, F9 moving base) gives a heading when ``gnssFixOK``,
@@ -19,7 +21,7 @@ import math
 
 from pyubx2 import GET, UBXMessage, UBXReader
 
-from drivers.errors import DecodeError, UnsupportedMessageError
+from drivers.errors import DecodeError, InvalidValueError, UnsupportedMessageError
 from drivers.messages import (
     FixQuality,
     GnssHeading,
@@ -33,6 +35,8 @@ from drivers.messages import (
 NAV_PVT = (0x01, 0x07)
 NAV_RELPOSNED = (0x01, 0x3C)
 _FIX_TYPES_WITH_POSITION = (2, 3, 4)  # 2-D, 3-D, GNSS + dead reckoning
+_SPEED_AGREE_MPS = 0.05
+"""How far NAV-PVT's gSpeed may be from |(velN, velE)| (both mm/s, rounded) plus 5 %."""
 
 
 def _quality(carr_soln: int, diff_soln: int) -> FixQuality:
@@ -62,10 +66,14 @@ def _decode_nav_pvt(msg: UBXMessage, t: float, receiver: str) -> list[GnssMessag
         hdop=None,
         fix_time_s=fix_time,
     )
+    sog = msg.gSpeed / 1000.0
+    vel_ne = math.hypot(msg.velN, msg.velE) / 1000.0
+    if abs(vel_ne - sog) > _SPEED_AGREE_MPS + 0.05 * sog:  # one epoch, two speeds: neither
+        raise InvalidValueError(f"NAV-PVT gSpeed {sog:g} m/s but velN/velE give {vel_ne:g} m/s")
     velocity = GnssVelocity(
         t=t,
         receiver=receiver,
-        sog_mps=msg.gSpeed / 1000.0,
+        sog_mps=sog,
         cog_rad=angle_from_deg(float(msg.headMot), "headMot"),
         vel_n_mps=msg.velN / 1000.0,
         vel_e_mps=msg.velE / 1000.0,

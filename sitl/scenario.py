@@ -25,8 +25,9 @@ TARGET_SOURCE_KINDS = ("ais", "radar", "mavlink")
 
 FAULT_KINDS = (
     # Acted on by the simulator's devices (sitl/world.py).
-    "gnss_antenna_lost", "gnss_both_lost", "gnss_degrade", "gnss_jump", "heading_loss",
-    "clock_jump", "target_silent", "target_jump", "actuator_link_lost", "actuator_corrupt",
+    "gnss_antenna_lost", "gnss_both_lost", "gnss_degrade", "gnss_jump", "gnss_offset",
+    "heading_loss", "clock_jump", "target_silent", "target_jump", "actuator_link_lost",
+    "actuator_corrupt",
     "rudder_stuck", "prop_dead",
     # Acted on inside the daemon by `autopilot sim` (autopilot/sim.py).
     "gcs_silent", "controller_fault",

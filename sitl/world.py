@@ -63,6 +63,7 @@ FAULT_KINDS = (
     "gnss_both_lost",
     "gnss_degrade",
     "gnss_jump",
+    "gnss_offset",
     "heading_loss",
     "clock_jump",
     "target_silent",
@@ -298,6 +299,10 @@ class World:
             rxs = self._receivers(p, "bow")
             for rx in rxs:
                 rx.jump(float(p.get("dx_m", 5.0)), float(p.get("dy_m", 0.0)))
+        elif kind == "gnss_offset":
+            rxs = self._receivers(p, "bow")
+            for rx in rxs:
+                rx.offset(float(p.get("dx_m", 50.0)), float(p.get("dy_m", 0.0)), d, at_s=t)
         elif kind == "heading_loss":
             if self.heading_source == "baseline":  # no receiver heading: lose the baseline
                 rxs = [self.gnss["stern" if self.heading_receiver == "bow" else "bow"]]

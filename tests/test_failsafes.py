@@ -30,6 +30,7 @@ HEALTHY = Health(now_s=100.0, fix_age_s=0.1, fix_degraded=False, heading_age_s=0
 TRIGGERS = {
     "GNSS": {"fix_age_s": 5.0, "heading_age_s": 5.0},
     "GNSS Degraded": {"fix_degraded": True},
+    "GNSS Conflict": {"fix_conflict": True},
     "Heading": {"heading_age_s": 5.0},
     "Target": {"target_age_s": 60.0},
     "Actuator": {"actuator_age_s": 5.0},

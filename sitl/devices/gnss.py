@@ -17,8 +17,8 @@ GST and NAV-PVT hAcc report the σ in use. Every epoch draws the same number of 
 
 Faults, all on demand: `set_quality` (for a while or for good), `outage` (no-fix reports,
 then an RTK re-convergence: single, then float, then the set quality), `jump` (the next fix
-off by dx, dy: a multipath spike), `heading_lost`, `clock_offset` (fix times and iTOW
-shifted).
+off by dx, dy: a multipath spike), `offset` (every fix off for a while: a false fix),
+`heading_lost`, `clock_offset` (fix times and iTOW shifted).
 """
 
 from __future__ import annotations
@@ -141,6 +141,8 @@ class GnssReceiverSim:
         self._clock_offset_s = 0.0
         self._clock_offset_window = (math.inf, -math.inf)
         self._pending_jump: tuple[float, float] | None = None
+        self._offset_ne_m = (0.0, 0.0)
+        self._offset_window = (math.inf, -math.inf)
         self._z = np.zeros(3)
         self._z_t = -math.inf
         self.epochs = 0
@@ -173,6 +175,14 @@ class GnssReceiverSim:
     def jump(self, dx_m: float, dy_m: float) -> None:
         """The next fix is off by (dx, dy) m north/east: one multipath spike."""
         self._pending_jump = (float(dx_m), float(dy_m))
+
+    def offset(self, dx_m: float, dy_m: float, duration_s: float, *,
+               at_s: float | None = None) -> None:
+        """Every fix off by (dx, dy) m north/east for ``duration_s``: a false fix (spoofing, a
+        wrong RTK integer fix) with its quality and checksum intact."""
+        t = self._now(at_s)
+        self._offset_ne_m = (float(dx_m), float(dy_m))
+        self._offset_window = (t, t + duration_s)
 
     def heading_lost(self, duration_s: float, *, at_s: float | None = None) -> None:
         """HDT / NAV-RELPOSNED report no heading for ``duration_s``."""
@@ -249,6 +259,8 @@ class GnssReceiverSim:
         if q != FixQuality.NONE and self._pending_jump is not None:
             dn, de = dn + self._pending_jump[0], de + self._pending_jump[1]
             self._pending_jump = None
+        if q != FixQuality.NONE and self._offset_window[0] <= t_s < self._offset_window[1]:
+            dn, de = dn + self._offset_ne_m[0], de + self._offset_ne_m[1]
         truth = self.plant.antenna(self.antenna_xy_m, t_s, offset_ned_m=(dn, de, dd))
         sv = self.noise.velocity_sigma_mps
         vn = truth.vel_n_mps + sv * float(w[3])
