@@ -123,6 +123,7 @@ class FailsafeConfig:
     heading_timeout_s: float = _f(1.5, gt=0.0)
     target_timeout_s: float = _f(10.0, gt=0.0)
     actuator_timeout_s: float = _f(1.0, gt=0.0)
+    actuator_action: str = _f("hold_disarm", choices=("hold", "hold_disarm"))
     gcs_timeout_s: float = _f(10.0, gt=0.0)
     gcs_action: str = _f("hold", choices=("none", "hold"))
     resume_follow: bool = _f(False)
@@ -196,6 +197,7 @@ def param_seeds(cfg: Config) -> list[tuple[str, str, float]]:
         ("failsafe.heading_timeout_s", "FS_HDG_TMO", f.heading_timeout_s),
         ("failsafe.target_timeout_s", "FS_TGT_TMO", f.target_timeout_s),
         ("failsafe.actuator_timeout_s", "FS_ACT_TMO", f.actuator_timeout_s),
+        ("failsafe.actuator_action", "FS_ACT_ACT", 1 if f.actuator_action == "hold_disarm" else 0),
         ("failsafe.gcs_timeout_s", "FS_GCS_TMO", f.gcs_timeout_s),
         ("failsafe.gcs_action", "FS_GCS_ACT", 1 if f.gcs_action == "hold" else 0),
         ("failsafe.resume_follow", "FS_RESUME", 1 if f.resume_follow else 0),

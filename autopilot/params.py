@@ -135,6 +135,7 @@ PARAMS: tuple[ParamSpec, ...] = (
     _f("FS_HDG_TMO", "s", 0.1, 60.0, 1.5, "own-ship heading older than this raises heading"),
     _f("FS_TGT_TMO", "s", 0.5, 600.0, 10.0, "target track older than this raises target"),
     _f("FS_ACT_TMO", "s", 0.1, 60.0, 1.0, "actuator feedback older than this raises actuator"),
+    _i("FS_ACT_ACT", "", 0, 1, 1, "Actuator failsafe action: 0 HOLD, 1 HOLD and disarm"),
     _f("FS_GCS_TMO", "s", 1.0, 600.0, 10.0, "no ground-station heartbeat for this raises GCS"),
     _i("FS_GCS_ACT", "", 0, 1, 1, "GCS failsafe action: 0 none, 1 HOLD"),
     _i("FS_RESUME", "", 0, 1, 0, "1: resume FOLLOW once the failsafe that stopped it clears"),

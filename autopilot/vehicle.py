@@ -435,6 +435,11 @@ class VehicleCore:
                 SEV_WARNING if ev.raised else SEV_INFO)
             self._announce(sev, ev.message, kind="failsafe", name=ev.name, raised=ev.raised,
                            action=ev.action.value)
+            if (ev.raised and ev.name == "Actuator" and self.armed_
+                    and int(self._p("FS_ACT_ACT")) == 1):
+                self.armed_ = False  # HOLD and disarm: the board is not answering (FS_ACT_ACT)
+                self._announce(SEV_CRITICAL, "Disarmed: Actuator failsafe", kind="disarmed",
+                               reason="failsafe: Actuator")
         holding = self.monitor.holding(self.mode.number, settings)
         if holding and self.mode.number is not ModeNumber.HOLD:
             if self.mode.number is ModeNumber.FOLLOW:

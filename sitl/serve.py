@@ -10,8 +10,10 @@ GLOBAL_POSITION_INT goes over UDP to one of the daemon's ground-station endpoint
 
 On start it prints one ``NAME=PATH`` line per device (the pty slave, or the UDP URL) and
 writes the same to ``--ptys-file`` (TOML, or JSON if the name ends in ``.json``). It stops
-at the end of the scenario, on SIGTERM or on SIGINT, closing the ptys and removing its
-links; the exit status is then 0.
+at the end of the scenario, on SIGTERM, SIGINT or SIGHUP, closing the ptys and removing its
+links; the exit status is then 0. A simulator killed outright (SIGKILL) cannot: the next
+start removes the links it left (`sweep_links`), before any daemon can follow one to a pty
+number another program has since been given.
 
 The daemon's config (``--config``, default the shipped sim.toml) is read for what the
 simulator must match: the antenna offsets, each receiver's protocol, the heading source,
@@ -29,6 +31,7 @@ import json
 import math
 import os
 import signal
+import stat
 import sys
 import tomllib
 import tty
@@ -154,6 +157,37 @@ class PtyStream(ByteStream):
                     self.link_path.unlink()
 
 
+def sweep_links(link_dir: Path, names: tuple[str, ...]) -> list[Path]:
+    """Remove the links a killed simulator left: dangling ones and its half-made ones.
+
+    A `sitl serve` stopped by SIGKILL cannot remove its links; their ptys die with it, and a
+    link to a dead pty would later point at whatever terminal reuses that number. Each start
+    therefore removes, for every device name, a link whose target is gone or is no longer a
+    character device, and any ``.NAME.PID`` temporary whose process is gone.
+    """
+    removed: list[Path] = []
+    if not link_dir.is_dir():
+        return removed
+    for name in names:
+        link = link_dir / name
+        if link.is_symlink():
+            try:
+                alive = stat.S_ISCHR(link.stat().st_mode)
+            except OSError:
+                alive = False
+            if not alive:
+                with contextlib.suppress(OSError):
+                    link.unlink()
+                    removed.append(link)
+        for tmp in link_dir.glob(f".{name}.*"):
+            pid = tmp.name.rsplit(".", 1)[-1]
+            if tmp.is_symlink() and pid.isdigit() and not Path(f"/proc/{pid}").exists():
+                with contextlib.suppress(OSError):
+                    tmp.unlink()
+                    removed.append(tmp)
+    return removed
+
+
 def open_pty(name: str, link_dir: Path | None = None) -> PtyStream:
     """A raw pty pair for device ``name``; ``link_dir/name`` is (re-)pointed at its slave."""
     master, slave = os.openpty()
@@ -257,6 +291,8 @@ async def serve(scenario: Any, options: ServeOptions, *, speed: float = 1.0,
     streams: dict[str, ByteStream] = {}
     endpoints: dict[str, str] = {}
     links: dict[str, str] = {}
+    if link_dir is not None:
+        sweep_links(link_dir, DEVICE_NAMES)
     try:
         for name in DEVICE_NAMES:
             if name == "target" and mavlink and target_url:
@@ -289,9 +325,9 @@ async def serve(scenario: Any, options: ServeOptions, *, speed: float = 1.0,
 
 
 def _install_stop(task: asyncio.Task[Any]) -> None:
-    """SIGTERM / SIGINT cancel the serving task (a clean stop, exit status 0)."""
+    """SIGTERM / SIGINT / SIGHUP cancel the serving task (a clean stop, exit status 0)."""
     loop = asyncio.get_running_loop()
-    for sig in (signal.SIGTERM, signal.SIGINT):
+    for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
         with contextlib.suppress(NotImplementedError, RuntimeError):
             loop.add_signal_handler(sig, task.cancel)
 
