@@ -37,6 +37,19 @@ from mpc.vessel import load_vessel
 STATUS_FILE = "status.json"
 
 
+def limit_blas_threads() -> int:
+    """One thread for every BLAS and OpenMP pool loaded in this process; the most left.
+
+    The controller's QPs are tiny: a second BLAS thread only spins (an idle OpenBLAS worker
+    burned 68 % of a core under clarabel), and the boat's computer has few cores. Pools are
+    limited as loaded, so this runs once the controller and its solver are imported.
+    """
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    threadpool_limits(limits=1)
+    return max((int(p["num_threads"]) for p in threadpool_info()), default=1)
+
+
 class Daemon:
     """The autopilot process: config → core, links, ground stations, and their tasks."""
 
@@ -55,6 +68,7 @@ class Daemon:
         self.gcs: GcsLink | None = None
         self.core = VehicleCore(cfg, self.vessel, self.params, announce=self._announce,
                                 origin=origin)
+        self.blas_threads = limit_blas_threads()
         self._gcs_endpoints = gcs_endpoints if gcs_endpoints is not None else cfg.gcs.endpoints
         self.links: dict[str, ReconnectingLink] = {}
         self.decoders: dict[str, Any] = {}
@@ -200,6 +214,7 @@ class Daemon:
                 "failsafes": list(report.failsafes) if report else [],
                 "links": {n: link.connected for n, link in self.links.items()},
                 "prearm": self.core.prearm_failures(),
+                "blas_threads": self.blas_threads,
             }
             with contextlib.suppress(OSError):
                 atomic_write(path, json.dumps(status).encode())
@@ -221,6 +236,7 @@ class Daemon:
         for problem in self.params.load_problems:
             self.log.warning("params_file_problem", problem=problem)
         self._make_links()
+        self.blas_threads = limit_blas_threads()  # pools a link's import may have loaded
         tlog = None
         if self.cfg.gcs.tlog:
             stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime(self._wall_clock()))
