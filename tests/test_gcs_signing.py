@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from collections.abc import Iterator
@@ -209,7 +210,7 @@ def test_signing_timestamp_is_persisted_and_never_goes_back(tmp_path: Path, key_
         c.heartbeat()
         c.wait("HEARTBEAT")
         c.close()
-    saved = int(stamp_file.read_text())
+    saved = int(json.loads(stamp_file.read_text())["timestamp"])
     assert saved >= wall_to_signing_ticks(now)
     back = Signing(key_file, wall_clock=lambda: now - 86_400.0)
     assert back.timestamp >= saved

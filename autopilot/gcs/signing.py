@@ -6,8 +6,16 @@ module adds what the signing spec asks of a vehicle around it:
 - the 32-byte secret key comes from a file (32 raw bytes or 64 hex digits); it is never
   logged, never a parameter, and never written to a telemetry log;
 - the outgoing timestamp (10 µs units since 2015-01-01 UTC) is never behind the wall clock
-  nor behind the last persisted value, and is persisted at least once a minute and at
-  shutdown, so a reboot with a wrong clock cannot make the vehicle replay old timestamps;
+  nor behind the last persisted value, so a reboot with a wrong clock cannot make the
+  vehicle replay old timestamps;
+- the replay table (each incoming stream's newest timestamp) is persisted with it, so a
+  restart opens no replay window: pymavlink accepts a stream it does not know if it is at
+  most a minute old, and a signed command recorded before the restart would otherwise be
+  taken once more. The file is written before a signed message that acts is acted on
+  (any but `NOT_PERSISTED_FIRST`: a command, a mode, a parameter...), at least once a second while
+  signed traffic arrives, and at shutdown; a read-only or high-rate message (HEARTBEAT,
+  MANUAL_CONTROL, a target's position) recorded in that last second changes nothing after a
+  restart, which starts disarmed in HOLD;
 - one `MAVLinkSigning` is shared by every link, so a packet recorded on one link cannot be
   replayed on another: the stream table (link id, system id, component id) -> newest
   timestamp is global;
@@ -22,6 +30,7 @@ module adds what the signing spec asks of a vehicle around it:
 from __future__ import annotations
 
 import contextlib
+import json
 import stat
 from collections import Counter
 from collections.abc import Callable, Iterable
@@ -51,6 +60,20 @@ UNSIGNED_OK: frozenset[int] = frozenset({
 """Read-only messages accepted unsigned while signing is on. An unsigned HEARTBEAT lets a
 ground station see telemetry but does not count as a ground-station heartbeat (failsafe,
 active GCS); see autopilot/gcs.py."""
+
+NOT_PERSISTED_FIRST: frozenset[int] = UNSIGNED_OK | frozenset({
+    mavlink.MAVLINK_MSG_ID_MANUAL_CONTROL,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    mavlink.MAVLINK_MSG_ID_FOLLOW_TARGET,
+    mavlink.MAVLINK_MSG_ID_SYSTEM_TIME,
+    mavlink.MAVLINK_MSG_ID_TIMESYNC,
+})
+"""Signed messages that do not wait for the replay table to be written (read-only, or sent at
+a rate where a write each would be too many); every other signed message does."""
+PERSIST_INTERVAL_S = 1.0
+"""The replay table is written at least this often while signed traffic arrives."""
+MAX_PERSISTED_STREAMS = 64
+"""The newest streams kept in the file (a stream is a link id, system id and component id)."""
 
 TARGET_IDS: frozenset[int] = frozenset({
     mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
@@ -130,13 +153,20 @@ class Signing:
                                                       else frozenset())
         self.refused: Counter[str] = Counter()
         self.timestamp_path: Path | None = None
+        self._persisted_streams: dict[tuple[int, int, int], int] = {}
+        self._last_persist_s = -float("inf")
+        self.persists = 0
+        """Times the timestamp and replay table were written."""
         if key_path is None:
             return
         self.state.secret_key = load_key(key_path)
         self.state.sign_outgoing = True
         self.timestamp_path = Path(timestamp_path) if timestamp_path else Path(
             f"{key_path}.timestamp")
-        self.state.timestamp = max(self._persisted(), wall_to_signing_ticks(wall_clock()))
+        persisted, streams = self._persisted()
+        self.state.timestamp = max(persisted, wall_to_signing_ticks(wall_clock()))
+        self.state.stream_timestamps.update(streams)
+        self._persisted_streams = dict(streams)
         log.info("signing_enabled", key_file=str(key_path),
                  timestamp_file=str(self.timestamp_path))
 
@@ -161,8 +191,14 @@ class Signing:
                                        wall_to_signing_ticks(self._wall_clock()))
 
     def accepts(self, msg: mavlink.MAVLink_message) -> tuple[bool, str]:
-        """Whether a decoded message may be acted on; the reason if not (and it is counted)."""
-        if not self.enabled or getattr(msg, "_signed", False):
+        """Whether a decoded message may be acted on; the reason if not (and it is counted).
+
+        A signed message that acts has its stream's timestamp written first (see above).
+        """
+        if not self.enabled:
+            return True, ""
+        if getattr(msg, "_signed", False):
+            self._persist_if_due(msg.get_msgId() not in NOT_PERSISTED_FIRST)
             return True, ""
         if msg.get_msgId() in self.unsigned_ok:
             return True, ""
@@ -176,28 +212,56 @@ class Signing:
         """True if signing is off or `msg` carried a valid signature."""
         return not self.enabled or bool(getattr(msg, "_signed", False))
 
+    def _persist_if_due(self, acting: bool) -> None:
+        """Write now if the message acts and its stream moved, or a second has passed."""
+        table = self.state.stream_timestamps
+        moved = any(self._persisted_streams.get(k) != v for k, v in table.items())
+        if not moved:
+            return
+        if acting or self._wall_clock() - self._last_persist_s >= PERSIST_INTERVAL_S:
+            self.persist()
+
     def persist(self) -> None:
-        """Write the current timestamp to its file atomically (no-op without a key)."""
+        """Write the timestamp and the replay table to the file atomically (no key: no-op).
+
+        JSON: ``{"timestamp": T, "streams": [[link_id, sysid, compid, T], ...]}``; a file
+        holding only the integer (older versions) is read too.
+        """
         if not self.enabled or self.timestamp_path is None:
             return
         self.tick()
+        newest = sorted(self.state.stream_timestamps.items(), key=lambda kv: kv[1],
+                        reverse=True)[:MAX_PERSISTED_STREAMS]
+        text = json.dumps({"timestamp": self.timestamp,
+                           "streams": [[*k, int(v)] for k, v in newest]}) + "\n"
+        self._last_persist_s = self._wall_clock()
         try:
-            atomic_write(self.timestamp_path, f"{self.timestamp}\n".encode())
+            atomic_write(self.timestamp_path, text.encode())
         except OSError as exc:
             log.error("signing_timestamp_save_failed", path=str(self.timestamp_path),
                       error=str(exc))
+            return
+        self._persisted_streams = dict(self.state.stream_timestamps)
+        self.persists += 1
 
-    def _persisted(self) -> int:
-        """The timestamp saved by the last run, or 0."""
+    def _persisted(self) -> tuple[int, dict[tuple[int, int, int], int]]:
+        """The timestamp and replay table saved by the last run, or (0, {})."""
         assert self.timestamp_path is not None
         try:
-            return max(0, int(self.timestamp_path.read_text().strip()))
+            raw = json.loads(self.timestamp_path.read_text())
+            if isinstance(raw, int) and not isinstance(raw, bool):
+                return max(0, raw), {}
+            streams: dict[tuple[int, int, int], int] = {}
+            for entry in raw["streams"]:
+                link_id, sysid, compid, ts = (int(x) for x in entry)
+                streams[(link_id, sysid, compid)] = max(0, ts)
+            return max(0, int(raw["timestamp"])), streams
         except FileNotFoundError:
-            return 0
-        except (OSError, ValueError) as exc:
+            return 0, {}
+        except (OSError, ValueError, TypeError, KeyError) as exc:
             log.warning("signing_timestamp_unreadable", path=str(self.timestamp_path),
                         error=str(exc))
-            return 0
+            return 0, {}
 
 
 def _decode_everything(mav: mavlink.MAVLink, msg_id: int) -> bool:
