@@ -76,11 +76,32 @@ class Daemon:
         self._stop = asyncio.Event()
         self.log = eventlog.get_logger("daemon")
         self.started = False
+        self._logging_said = ""
+        self.core.logging_problem = self.logging_problem
 
     # ---- wiring --------------------------------------------------------------------------
     def _announce(self, severity: int, text: str) -> None:
         if self.gcs is not None:
             self.gcs.send_statustext(severity, text)
+
+    def logging_problem(self) -> str:
+        """What is wrong with the event log or the tlog ("" while both are written)."""
+        tlog = self.gcs.tlog if self.gcs is not None else None
+        return "; ".join(p for p in (eventlog.problem(), tlog.problem if tlog else "") if p)
+
+    def _check_logging(self) -> None:
+        """Retry the event log; announce a new event-log problem once, and its end.
+
+        The tlog's own problem is announced by the link as it happens.
+        """
+        eventlog.retry()
+        problem = eventlog.problem()
+        if problem and not self._logging_said:
+            self.log.error("logging_degraded", problem=problem)
+            self._announce(4, f"Logging degraded: {problem}")  # MAV_SEVERITY_WARNING
+        elif not problem and self._logging_said:
+            self.log.info("logging_restored", was=self._logging_said)
+        self._logging_said = problem
 
     def _make_links(self) -> None:
         """One reconnecting link per configured device; a missing URL is reported once."""
@@ -202,6 +223,7 @@ class Daemon:
         last_write = -math.inf
         while True:
             await asyncio.sleep(1.0)
+            self._check_logging()
             if time.monotonic() - last_write < 1.0:
                 continue
             last_write = time.monotonic()
@@ -215,6 +237,7 @@ class Daemon:
                 "links": {n: link.connected for n, link in self.links.items()},
                 "prearm": self.core.prearm_failures(),
                 "blas_threads": self.blas_threads,
+                "logging": self.logging_problem() or "ok",
             }
             with contextlib.suppress(OSError):
                 atomic_write(path, json.dumps(status).encode())

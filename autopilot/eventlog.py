@@ -1,14 +1,25 @@
 """The event log: structlog events as JSON lines to a rotating file, readable on the console.
 
 Every mode change, failsafe, arming and parameter change is an event with its reason.
-Each record is flushed as it is written, so a kill -9 loses nothing already logged.
+Each record is one ``write`` to the file, so a kill -9 loses nothing already logged.
+
+Logging can never hurt the daemon (`SafeFileHandler`): a write that fails (a full disk, a
+read-only card) is undone to the last whole line, so no line is ever torn; the file is
+reopened at most every `RETRY_S`; the records that matter (warnings and above, and the
+`KEPT_EVENTS`: announcements, failsafes, task deaths, the safe state) are kept in memory, up
+to `PENDING_MAX`, and written in order once the file takes writes again; the rest are
+counted and dropped. `problem()` says what is wrong until then (the daemon announces it once,
+refuses to arm while it stands, and writes it to status.json).
 """
 
 from __future__ import annotations
 
+import collections
+import contextlib
 import logging
-import logging.handlers
+import os
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +30,151 @@ LOGGER_ROOTS = ("autopilot", "drivers", "sitl")
 
 _LEVELS = {"debug": logging.DEBUG, "info": logging.INFO, "warning": logging.WARNING,
            "error": logging.ERROR}
+
+
+KEPT_EVENTS = frozenset({"announce", "safe_state", "task_died", "daemon_start", "daemon_stop",
+                         "statustext", "params_file_corrupt", "logging_degraded"})
+"""Events kept in memory while the file cannot be written (besides warnings and above)."""
+PENDING_MAX = 2000
+RETRY_S = 5.0
+
+
+class SafeFileHandler(logging.Handler):
+    """JSON lines to ``path``, rotated at ``max_bytes`` with ``keep`` old files; never raises.
+
+    See the module docstring for what a failing disk does to it.
+    """
+
+    def __init__(self, path: Path, max_bytes: int, keep: int) -> None:
+        super().__init__()
+        self.path = Path(path)
+        self.max_bytes = max(1, int(max_bytes))
+        self.keep = max(1, int(keep))
+        self._fd: int | None = None
+        self._failed_at = -float("inf")
+        self.problem = ""
+        self.pending: collections.deque[bytes] = collections.deque()
+        self.dropped = 0
+        self.written = 0
+        self._open()
+
+    def _open(self) -> bool:
+        try:
+            self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        except OSError as exc:
+            self._fail(exc)
+            return False
+        return True
+
+    def _fail(self, exc: OSError) -> None:
+        self._failed_at = time.monotonic()
+        if self._fd is not None:
+            with contextlib.suppress(OSError):
+                os.close(self._fd)
+            self._fd = None
+        self.problem = f"event log {self.path.name}: {exc.strerror or exc}"
+
+    def _rotate(self) -> None:
+        assert self._fd is not None
+        os.close(self._fd)
+        self._fd = None
+        for i in range(self.keep - 1, 0, -1):
+            src = self.path.with_name(f"{self.path.name}.{i}")
+            if src.exists():
+                os.replace(src, self.path.with_name(f"{self.path.name}.{i + 1}"))
+        if self.path.exists():
+            os.replace(self.path, self.path.with_name(f"{self.path.name}.1"))
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+
+    def _write_line(self, line: bytes) -> bool:
+        """Append one whole line; on failure undo any part of it and say so."""
+        if self._fd is None and (time.monotonic() - self._failed_at < RETRY_S
+                                 or not self._open()):
+            return False
+        assert self._fd is not None
+        size = -1
+        try:
+            size = os.fstat(self._fd).st_size
+            if size and size + len(line) > self.max_bytes:
+                self._rotate()
+                size = 0
+            n = os.write(self._fd, line)
+            if n != len(line):
+                raise OSError(28, "short write (no space left on device)")
+        except OSError as exc:
+            if size >= 0 and self._fd is not None:
+                with contextlib.suppress(OSError):
+                    os.ftruncate(self._fd, size)  # no torn line
+            self._fail(exc)
+            return False
+        self.written += 1
+        if not self.pending:
+            self.problem = ""
+        return True
+
+    def _flush_pending(self) -> bool:
+        while self.pending:
+            if not self._write_line(self.pending[0]):
+                return False
+            self.pending.popleft()
+        if self._fd is not None:
+            self.problem = ""
+        return True
+
+    def retry(self) -> None:
+        """Write what was kept, if the file takes writes again (called about once a second)."""
+        with self.lock or contextlib.nullcontext():
+            if self.pending or self._fd is None:
+                self._flush_pending()
+
+    def emit(self, record: logging.LogRecord) -> None:
+        """Write the record, or keep it (if it matters) until the file takes writes again."""
+        try:
+            line = (self.format(record) + "\n").encode("utf-8", "replace")
+        except Exception:
+            self.handleError(record)
+            return
+        if self._flush_pending() and self._write_line(line):
+            return
+        if record.levelno >= logging.WARNING or _event_of(record) in KEPT_EVENTS:
+            if len(self.pending) >= PENDING_MAX:
+                self.pending.popleft()
+                self.dropped += 1
+            self.pending.append(line)
+        else:
+            self.dropped += 1
+
+    def close(self) -> None:
+        """A last try at what was kept, then close the file."""
+        with contextlib.suppress(Exception):
+            self.retry()
+        if self._fd is not None:
+            with contextlib.suppress(OSError):
+                os.close(self._fd)
+            self._fd = None
+        super().close()
+
+
+def _event_of(record: logging.LogRecord) -> str:
+    msg = record.msg
+    return str(msg.get("event", "")) if isinstance(msg, dict) else ""
+
+
+_file_handler: SafeFileHandler | None = None
+
+
+def problem() -> str:
+    """What is wrong with the event log now ("" when it is being written)."""
+    h = _file_handler
+    if h is None or not h.problem:
+        return ""
+    return f"{h.problem} ({len(h.pending)} kept, {h.dropped} dropped)"
+
+
+def retry() -> None:
+    """Try again to write what the event log kept."""
+    if _file_handler is not None:
+        _file_handler.retry()
 
 
 def _add_loop_time(clock: Any) -> Any:
@@ -39,11 +195,16 @@ def configure(
     ``clock`` (e.g. ``loop.time``) stamps each event with the daemon's time ``t``; the wall
     time goes in ``ts`` for people reading the file.
     """
+    global _file_handler
+    _file_handler = None
     roots = [logging.getLogger(name) for name in LOGGER_ROOTS]
+    closed: set[int] = set()
     for root in roots:
         for h in list(root.handlers):
             root.removeHandler(h)
-            h.close()
+            if id(h) not in closed:
+                closed.add(id(h))
+                h.close()
         root.setLevel(_LEVELS[level])
         root.propagate = False
     pre = [
@@ -54,10 +215,11 @@ def configure(
     ]
     path: Path | None = None
     if log_dir is not None:
-        log_dir.mkdir(parents=True, exist_ok=True)
+        with contextlib.suppress(OSError):  # a folder that cannot be made: the handler says so
+            log_dir.mkdir(parents=True, exist_ok=True)
         path = log_dir / file_name
-        fh = logging.handlers.RotatingFileHandler(
-            path, maxBytes=int(rotate_mb * 1024 * 1024), backupCount=keep, encoding="utf-8")
+        fh = SafeFileHandler(path, int(rotate_mb * 1024 * 1024), keep)
+        _file_handler = fh
         fh.setFormatter(structlog.stdlib.ProcessorFormatter(
             processors=[structlog.stdlib.ProcessorFormatter.remove_processors_meta,
                         structlog.processors.JSONRenderer(sort_keys=False)],
@@ -88,6 +250,8 @@ def get_logger(name: str = "autopilot") -> Any:
 
 def close() -> None:
     """Flush and close the log files (later records go nowhere, not to stderr)."""
+    global _file_handler
+    _file_handler = None
     for name in LOGGER_ROOTS:
         root = logging.getLogger(name)
         for h in list(root.handlers):

@@ -126,6 +126,8 @@ class VehicleCore:
         self.now_s = 0.0
         self._integrity_said_t = -math.inf
         self._integrity_said_gcs = 0
+        self.logging_problem: Callable[[], str] = lambda: ""
+        """What is wrong with the logs ("" when they are written): a pre-arm reason."""
 
     # ---- wiring ----------------------------------------------------------------------
     def _announce(self, severity: int, text: str, **context: Any) -> None:
@@ -251,6 +253,9 @@ class VehicleCore:
             reasons.append(f"navigation {sol.status}")
         if sol.conflict:
             reasons.append(f"GNSS conflict: {sol.conflict}")
+        logging_problem = self.logging_problem()
+        if logging_problem:
+            reasons.append(f"logging degraded: {logging_problem}")
         fb = self.feedback
         if not fb.fresh(now, float(self._p("FS_ACT_TMO"))):
             reasons.append("no actuator link")

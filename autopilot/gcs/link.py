@@ -276,7 +276,8 @@ class GcsLink:
         self._opened = True
         self._boot_s = self._now()
         if self._tlog_path is not None:
-            self.tlog = TlogWriter(self._tlog_path, self._wall_clock)
+            self.tlog = TlogWriter(self._tlog_path, self._wall_clock,
+                                   on_problem=self._on_tlog_problem)
         host = ChannelHost(self._make_channel, self._drop_channel, self._now)
         try:
             for spec in self.specs:
@@ -384,6 +385,12 @@ class GcsLink:
         return [mavlink.MAVLink_statustext_message(severity=severity, text=c,
                                                    id=self._statustext_id, chunk_seq=i)
                 for i, c in enumerate(chunks)]
+
+    def _on_tlog_problem(self, problem: str) -> None:
+        """The telemetry log failed: say so once, after the send in progress (logging only)."""
+        log.error("logging_degraded", problem=problem)
+        asyncio.get_running_loop().call_soon(
+            self.send_statustext, mavlink.MAV_SEVERITY_WARNING, f"Logging degraded: {problem}")
 
     def _log_limited(self, key: str, event: str, **kw: object) -> None:
         now = self._now()

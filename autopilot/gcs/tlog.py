@@ -5,14 +5,23 @@ packet, exactly as `mavutil.mavlink_connection("x.tlog")` and mavlogdump.py read
 timestamp is wall-clock time by that format's definition, taken from an injected callable
 so a virtual-time run stamps virtual time. SETUP_SIGNING carries the secret key, so it is
 never written, whichever way it travels.
+
+The log is capped and can never hurt the link: it rotates at `max_bytes` keeping `keep` old
+files (`x.tlog.1` newest), so it holds at most (keep + 1) × max_bytes; inbound packets are
+recorded within a byte budget (`inbound_bytes_per_s`, a token bucket), so a flood is counted
+(`inbound_skipped`) rather than recorded; a write that fails (a full disk) is undone to the
+last whole record, never raises, sets `problem` and tells `on_problem` once, and the file is
+tried again every `retry_s`.
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
 import struct
+import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import BinaryIO
 
 from pymavlink.dialects.v20 import development as mavlink
 
@@ -31,33 +40,118 @@ def packet_msg_id(packet: bytes) -> int | None:
 
 
 class TlogWriter:
-    """Append timestamped raw packets to a `.tlog` file, flushed after each packet."""
+    """Append timestamped raw packets to a `.tlog` file, one write per record (see above)."""
 
-    def __init__(self, path: Path, wall_clock: Callable[[], float]) -> None:
+    def __init__(self, path: Path, wall_clock: Callable[[], float], *,
+                 max_bytes: int = 50 * 1024 * 1024, keep: int = 5,
+                 inbound_bytes_per_s: float = 16 * 1024, retry_s: float = 30.0,
+                 on_problem: Callable[[str], None] | None = None) -> None:
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         self._wall_clock = wall_clock
-        self._file: BinaryIO | None = open(self.path, "ab")  # noqa: SIM115 - closed in close()
+        self.max_bytes = max(1, int(max_bytes))
+        self.keep = max(0, int(keep))
+        self.inbound_bytes_per_s = float(inbound_bytes_per_s)
+        self._tokens = 4.0 * self.inbound_bytes_per_s
+        self._tokens_t: float | None = None
+        self.retry_s = retry_s
+        self._on_problem = on_problem
+        self._fd: int | None = None
+        self._closed = False
+        self._failed_t = -float("inf")
+        self.problem = ""
         self.packets = 0
+        self.inbound_skipped = 0
+        self.failed_writes = 0
+        self._open()
 
-    def write(self, packet: bytes) -> None:
-        """Record one packet (in or out) stamped now; SETUP_SIGNING and non-packets dropped."""
-        if self._file is None:
+    def _open(self) -> bool:
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        except OSError as exc:
+            self._fail(exc)
+            return False
+        return True
+
+    def _fail(self, exc: OSError) -> None:
+        self.failed_writes += 1
+        self._failed_t = self._wall_clock()
+        if self._fd is not None:
+            with contextlib.suppress(OSError):
+                os.close(self._fd)
+            self._fd = None
+        if not self.problem:
+            self.problem = f"tlog {self.path.name}: {exc.strerror or exc}"
+            if self._on_problem is not None:
+                with contextlib.suppress(Exception):
+                    self._on_problem(self.problem)
+
+    def _inbound_allowed(self, n: int) -> bool:
+        now = time.monotonic()  # a rate of real traffic, whatever clock stamps the records
+        if self._tokens_t is not None:
+            self._tokens = min(4.0 * self.inbound_bytes_per_s,
+                               self._tokens + (now - self._tokens_t) * self.inbound_bytes_per_s)
+        self._tokens_t = now
+        if self._tokens < n:
+            self.inbound_skipped += 1
+            return False
+        self._tokens -= n
+        return True
+
+    def _rotate(self) -> None:
+        assert self._fd is not None
+        os.close(self._fd)
+        self._fd = None
+        for i in range(self.keep - 1, 0, -1):
+            src = self.path.with_name(f"{self.path.name}.{i}")
+            if src.exists():
+                os.replace(src, self.path.with_name(f"{self.path.name}.{i + 1}"))
+        if self.keep:
+            os.replace(self.path, self.path.with_name(f"{self.path.name}.1"))
+        else:
+            os.unlink(self.path)
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+
+    def write(self, packet: bytes, inbound: bool = False) -> None:
+        """Record one packet stamped now; never raises (SETUP_SIGNING, non-packets dropped)."""
+        if self._closed:
             return
         msg_id = packet_msg_id(packet)
         if msg_id is None or msg_id in NEVER_LOGGED:
             return
+        if inbound and not self._inbound_allowed(len(packet) + _STAMP.size):
+            return
+        if self._fd is None and (self._wall_clock() - self._failed_t < self.retry_s
+                                 or not self._open()):
+            return
+        assert self._fd is not None
         stamp_us = max(0, int(self._wall_clock() * 1_000_000))
-        self._file.write(_STAMP.pack(stamp_us) + bytes(packet))
-        self._file.flush()
+        record = _STAMP.pack(stamp_us) + bytes(packet)
+        size = -1
+        try:
+            size = os.fstat(self._fd).st_size
+            if size and size + len(record) > self.max_bytes:
+                self._rotate()
+                size = 0
+            if os.write(self._fd, record) != len(record):
+                raise OSError(28, "short write (no space left on device)")
+        except OSError as exc:
+            if size >= 0 and self._fd is not None:
+                with contextlib.suppress(OSError):
+                    os.ftruncate(self._fd, size)  # no torn record
+            self._fail(exc)
+            return
         self.packets += 1
+        if self.problem:
+            self.problem = ""  # written again: a later failure is a new episode
 
     def close(self) -> None:
-        """Flush and close the file; later writes are ignored."""
-        if self._file is not None:
-            self._file.flush()
-            self._file.close()
-            self._file = None
+        """Close the file; later writes are ignored."""
+        self._closed = True
+        if self._fd is not None:
+            with contextlib.suppress(OSError):
+                os.close(self._fd)
+            self._fd = None
 
     def __enter__(self) -> TlogWriter:
         """Context-manager entry: the writer itself."""

@@ -147,7 +147,7 @@ class Channel:
                 continue
             self.rx_packets += 1
             if self._tlog is not None:
-                self._tlog.write(bytes(msg.get_msgbuf()))
+                self._tlog.write(bytes(msg.get_msgbuf()), inbound=True)
             self._on_message(self, msg)
 
     def send(self, msg: Message) -> None:
