@@ -56,6 +56,7 @@ from autopilot.gcs.transport import (
     EndpointError,
     LinkEndpoint,
     Message,
+    TokenBucket,
     make_endpoint,
 )
 from autopilot.gcs.vehicle import (
@@ -89,6 +90,13 @@ SIGNING_PERSIST_S = 30.0
 HOUSEKEEPING_S = 1.0
 STREAM_TICK_MAX_S = 0.05
 LOG_EVERY_S = 5.0
+STATUSTEXT_KIND_RATE_HZ, STATUSTEXT_KIND_BURST = 0.5, 3.0
+"""STATUSTEXTs of one kind (the text after its last ':', else the whole text) sent a second
+and in a burst; CRITICAL and above always go. The next one sent says how many were held."""
+PARAM_LIST_UNTRUSTED_S = 10.0
+"""An untrusted peer's PARAM_REQUEST_LIST is served at most this often per channel..."""
+PARAM_LIST_UNTRUSTED_ALL_S = 1.0
+"""...and at most this often over all untrusted peers (each costs a reply per parameter)."""
 MANUAL_AXIS_INVALID = 32767
 """MANUAL_CONTROL's INT16_MAX: "this axis is invalid" (not used by the sender)."""
 
@@ -238,6 +246,9 @@ class GcsLink:
         """(lat, lon, alt) set at the first position fix and again at each arming."""
         self._statustext_id = 0
         self._recent_texts: dict[str, float] = {}
+        self._text_kinds: dict[str, tuple[TokenBucket, list[int]]] = {}
+        self._param_list_s: dict[int, float] = {}
+        self._param_list_any_s = -math.inf
         self._last_log: dict[str, float] = {}
         self._last_persist_s = -math.inf
         self._opened = False
@@ -248,8 +259,7 @@ class GcsLink:
         self.commands = CommandHandler(self)
         self._handlers: dict[int, Callable[[Channel, Message], None]] = {
             mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._on_heartbeat,
-            mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
-                lambda ch, m: self.param_protocol.handle_request_list(ch.send, m),
+            mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: self._on_param_request_list,
             mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
                 lambda ch, m: self.param_protocol.handle_request_read(ch.send, m),
             mavlink.MAVLINK_MSG_ID_PARAM_SET: self._on_param_set,
@@ -367,6 +377,18 @@ class GcsLink:
         self._recent_texts = {t: s for t, s in self._recent_texts.items()
                               if now - s < STATUSTEXT_DEDUP_S}
         self._recent_texts[text] = now
+        if severity > mavlink.MAV_SEVERITY_CRITICAL:
+            kind = text.rsplit(":", 1)[-1].strip()
+            if len(self._text_kinds) > 256:
+                self._text_kinds.clear()
+            bucket, held = self._text_kinds.setdefault(
+                kind, (TokenBucket(STATUSTEXT_KIND_RATE_HZ, STATUSTEXT_KIND_BURST), [0]))
+            if not bucket.take(now):
+                held[0] += 1
+                self.stats["statustext_held"] += 1
+                return
+            if held[0]:
+                text, held[0] = f"{text} (+{held[0]} like it)", 0
         log.info("statustext", severity=severity, text=text)
         for m in self.statustext_messages(severity, text):
             self.broadcast(m)
@@ -421,6 +443,8 @@ class GcsLink:
         if not ok:
             self._refuse_unauthenticated(ch, msg, reason)
             return
+        if self.signing.enabled and not ch.trusted and getattr(msg, "_signed", False):
+            ch.trust()
         try:
             handler(ch, msg)
         except Exception:
@@ -450,6 +474,20 @@ class GcsLink:
         return target_system in (self.system_id, 0) and target_component in (
             self.component_id, mavlink.MAV_COMP_ID_ALL)
 
+    def _on_param_request_list(self, ch: Channel, msg: Message) -> None:
+        """The whole table (one reply per parameter): limited for a peer not yet trusted."""
+        if not ch.trusted:
+            now = self._now()
+            key = id(ch)
+            if (now - self._param_list_s.get(key, -math.inf) < PARAM_LIST_UNTRUSTED_S
+                    or now - self._param_list_any_s < PARAM_LIST_UNTRUSTED_ALL_S):
+                self.stats["param_list_limited"] += 1
+                return
+            if len(self._param_list_s) > 64:
+                self._param_list_s.clear()
+            self._param_list_s[key] = self._param_list_any_s = now
+        self.param_protocol.handle_request_list(ch.send, msg)
+
     def _on_param_set(self, ch: Channel, msg: Message) -> None:
         """PARAM_SET: applied or refused, the resulting value is broadcast (gcs_params)."""
         self.param_protocol.handle_set(msg)
@@ -468,6 +506,8 @@ class GcsLink:
                 log.info("gcs_active", sysid=sysid, previous=self.active_gcs)
             self.active_gcs = sysid
         self._gcs_seen[sysid] = now
+        if sysid == self.active_gcs:
+            ch.trust()  # signed (if signing is on) and the station in control: served first
         self.vehicle.on_gcs_heartbeat(sysid, now)
 
     def _take_control(self, sysid: int) -> None:
@@ -506,6 +546,7 @@ class GcsLink:
             ch.send(m)
         if outcome.takes_control and outcome.result == mavlink.MAV_RESULT_ACCEPTED:
             self._take_control(sender)
+            ch.trust()
         self._emit_state_if_changed()
 
     def _on_manual_control(self, ch: Channel, msg: Message) -> None:

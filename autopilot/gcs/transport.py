@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import socket
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal, TypeAlias
@@ -39,6 +40,37 @@ _ALIASES: dict[str, EndpointKind] = {
 RECONNECT_S = 2.0
 STREAM_BUFFER_LIMIT = 32 * 1024
 """Bytes queued on a TCP/serial transport above which telemetry is dropped."""
+UNTRUSTED_RATE_HZ, UNTRUSTED_BURST = 100.0, 200.0
+"""Datagrams a second (and burst) a UDP peer not yet trusted may have parsed."""
+TRUSTED_RATE_HZ, TRUSTED_BURST = 2000.0, 4000.0
+"""The same for a trusted peer: a signed one, or (signing off) the active ground station."""
+NEW_PEER_RATE_HZ, NEW_PEER_BURST = 5.0, 10.0
+"""New UDP peers admitted a second (and burst); the others' datagrams are dropped unread."""
+CHURN_LOG_S = 5.0
+"""Evicted and refused peers are logged as one summary line at most this often."""
+UDP_RCVBUF_BYTES = 1 << 20
+"""Receive buffer asked for a listening UDP socket, so a burst waits instead of being lost."""
+
+
+class TokenBucket:
+    """`rate` events a second with bursts of `burst`: `take(now)` is True if one may pass."""
+
+    __slots__ = ("burst", "rate", "t", "tokens")
+
+    def __init__(self, rate: float, burst: float) -> None:
+        self.rate, self.burst = rate, burst
+        self.tokens = burst
+        self.t: float | None = None
+
+    def take(self, now: float) -> bool:
+        """Spend one token if there is one."""
+        if self.t is not None:
+            self.tokens = min(self.burst, self.tokens + (now - self.t) * self.rate)
+        self.t = now
+        if self.tokens < 1.0:
+            return False
+        self.tokens -= 1.0
+        return True
 
 
 class EndpointError(ValueError):
@@ -132,10 +164,28 @@ class Channel:
         """msg id -> Hz set by SET_MESSAGE_INTERVAL on this channel (0 = off)."""
         self.next_due: dict[int, float] = {}
         self.interval_used: dict[int, float] = {}
+        self.trusted = False
+        """Signed traffic seen (or, signing off, the active ground station): served first."""
+        self.budget = TokenBucket(UNTRUSTED_RATE_HZ, UNTRUSTED_BURST)
+        self.over_budget = 0
+        """Datagrams dropped unread because this peer exceeded its budget."""
 
     def __repr__(self) -> str:
         """The channel's name."""
         return f"Channel({self.name})"
+
+    def trust(self) -> None:
+        """Mark the peer trusted: its larger budget, and never evicted for a newcomer."""
+        if not self.trusted:
+            self.trusted = True
+            self.budget.rate, self.budget.burst = TRUSTED_RATE_HZ, TRUSTED_BURST
+
+    def admit(self, now: float) -> bool:
+        """Whether the next datagram may be parsed (the per-source budget, before any work)."""
+        if self.budget.take(now):
+            return True
+        self.over_budget += 1
+        return False
 
     def feed(self, data: bytes, now: float) -> None:
         """Parse received bytes and hand each decoded message to the link."""
@@ -292,27 +342,63 @@ class UdpListenEndpoint(_DatagramEndpoint):
         super().__init__(spec, host)
         self.max_peers = max_peers
         self._peers: dict[tuple[str, int], Channel] = {}
+        self._new_peers = TokenBucket(NEW_PEER_RATE_HZ, NEW_PEER_BURST)
+        self.churn = {"evicted": 0, "refused": 0, "over_budget": 0}
+        """Peers evicted for newcomers, datagrams of peers refused, of peers over budget."""
+        self._churn_logged = dict(self.churn)
+        self._churn_log_s = -float("inf")
 
     async def open(self) -> None:
-        """Bind the socket."""
-        await self._create(local_addr=(self.spec.host, self.spec.port))
+        """Bind the socket (with a large receive buffer)."""
+        transport = await self._create(local_addr=(self.spec.host, self.spec.port))
+        sock = transport.get_extra_info("socket")
+        if sock is not None:
+            with contextlib.suppress(OSError):
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF_BYTES)
 
     def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
+        """Budget first (a dict lookup and a token), then parsing: a flood costs little."""
         peer = (addr[0], addr[1])
+        now = self.host.now()
         ch = self._peers.get(peer)
         if ch is not None:
-            ch.feed(data, self.host.now())
+            if ch.admit(now):
+                ch.feed(data, now)
+            else:
+                self.churn["over_budget"] += 1
+                self._log_churn(now)
+            return
+        if not self._new_peers.take(now):
+            self.churn["refused"] += 1
+            self._log_churn(now)
             return
         if len(self._peers) >= self.max_peers:
-            oldest = min(self._peers.values(), key=lambda c: c.last_rx_s)
-            self._forget(oldest)
+            untrusted = [c for c in self._peers.values() if not c.trusted]
+            if not untrusted:  # every place is a trusted station's: the newcomer waits
+                self.churn["refused"] += 1
+                self._log_churn(now)
+                return
+            self._forget(min(untrusted, key=lambda c: c.last_rx_s), quiet=True)
+            self.churn["evicted"] += 1
         ch = self._add(f"{self.spec}<-{peer[0]}:{peer[1]}", self._sender(peer))
         self._peers[peer] = ch
-        ch.feed(data, self.host.now())
+        ch.budget.take(now)
+        ch.feed(data, now)
         if ch.rx_packets == 0 and ch.mav.buf_len() == 0:
             self._forget(ch, quiet=True)  # not MAVLink: do not stream to it
             return
-        log.info("gcs_peer_new", channel=ch.name)
+        if self.churn["evicted"] == self._churn_logged["evicted"]:
+            log.info("gcs_peer_new", channel=ch.name)
+        self._log_churn(now)
+
+    def _log_churn(self, now: float) -> None:
+        """One line for what was evicted, refused and over budget since the last one."""
+        if now - self._churn_log_s < CHURN_LOG_S or self.churn == self._churn_logged:
+            return
+        delta = {k: v - self._churn_logged[k] for k, v in self.churn.items()}
+        self._churn_logged = dict(self.churn)
+        self._churn_log_s = now
+        log.warning("gcs_peer_churn", endpoint=str(self.spec), peers=len(self._peers), **delta)
 
     def _sender(self, peer: tuple[str, int]) -> Callable[[bytes], None]:
         transport = self._transport
