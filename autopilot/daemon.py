@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from autopilot import eventlog
-from autopilot.config import Config, ConfigError, load_config, param_defaults
+from autopilot.config import Config, ConfigError, config_warnings, load_config, param_defaults
 from autopilot.gcs.link import GcsLink
 from autopilot.params import ParamStore, atomic_write
 from autopilot.vehicle import VehicleCore
@@ -35,6 +35,19 @@ from drivers.transport import MemoryHub, ReconnectingLink
 from mpc.vessel import load_vessel
 
 STATUS_FILE = "status.json"
+
+
+def limit_blas_threads() -> int:
+    """One thread for every BLAS and OpenMP pool loaded in this process; the most left.
+
+    The controller's QPs are tiny: a second BLAS thread only spins (an idle OpenBLAS worker
+    burned 68 % of a core under clarabel), and the boat's computer has few cores. Pools are
+    limited as loaded, so this runs once the controller and its solver are imported.
+    """
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    threadpool_limits(limits=1)
+    return max((int(p["num_threads"]) for p in threadpool_info()), default=1)
 
 
 class Daemon:
@@ -55,6 +68,7 @@ class Daemon:
         self.gcs: GcsLink | None = None
         self.core = VehicleCore(cfg, self.vessel, self.params, announce=self._announce,
                                 origin=origin)
+        self.blas_threads = limit_blas_threads()
         self._gcs_endpoints = gcs_endpoints if gcs_endpoints is not None else cfg.gcs.endpoints
         self.links: dict[str, ReconnectingLink] = {}
         self.decoders: dict[str, Any] = {}
@@ -62,11 +76,32 @@ class Daemon:
         self._stop = asyncio.Event()
         self.log = eventlog.get_logger("daemon")
         self.started = False
+        self._logging_said = ""
+        self.core.logging_problem = self.logging_problem
 
     # ---- wiring --------------------------------------------------------------------------
     def _announce(self, severity: int, text: str) -> None:
         if self.gcs is not None:
             self.gcs.send_statustext(severity, text)
+
+    def logging_problem(self) -> str:
+        """What is wrong with the event log or the tlog ("" while both are written)."""
+        tlog = self.gcs.tlog if self.gcs is not None else None
+        return "; ".join(p for p in (eventlog.problem(), tlog.problem if tlog else "") if p)
+
+    def _check_logging(self) -> None:
+        """Retry the event log; announce a new event-log problem once, and its end.
+
+        The tlog's own problem is announced by the link as it happens.
+        """
+        eventlog.retry()
+        problem = eventlog.problem()
+        if problem and not self._logging_said:
+            self.log.error("logging_degraded", problem=problem)
+            self._announce(4, f"Logging degraded: {problem}")  # MAV_SEVERITY_WARNING
+        elif not problem and self._logging_said:
+            self.log.info("logging_restored", was=self._logging_said)
+        self._logging_said = problem
 
     def _make_links(self) -> None:
         """One reconnecting link per configured device; a missing URL is reported once."""
@@ -188,6 +223,7 @@ class Daemon:
         last_write = -math.inf
         while True:
             await asyncio.sleep(1.0)
+            self._check_logging()
             if time.monotonic() - last_write < 1.0:
                 continue
             last_write = time.monotonic()
@@ -200,6 +236,8 @@ class Daemon:
                 "failsafes": list(report.failsafes) if report else [],
                 "links": {n: link.connected for n, link in self.links.items()},
                 "prearm": self.core.prearm_failures(),
+                "blas_threads": self.blas_threads,
+                "logging": self.logging_problem() or "ok",
             }
             with contextlib.suppress(OSError):
                 atomic_write(path, json.dumps(status).encode())
@@ -221,6 +259,7 @@ class Daemon:
         for problem in self.params.load_problems:
             self.log.warning("params_file_problem", problem=problem)
         self._make_links()
+        self.blas_threads = limit_blas_threads()  # pools a link's import may have loaded
         tlog = None
         if self.cfg.gcs.tlog:
             stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime(self._wall_clock()))
@@ -269,8 +308,9 @@ class Daemon:
             for _ in range(3):
                 with contextlib.suppress(Exception):
                     await link.write(frame)
-        with contextlib.suppress(OSError):
-            self.params.save(self.cfg.params_file)
+        if not self.params.integrity_problem:  # never bless values a corrupt file left
+            with contextlib.suppress(OSError):
+                self.params.save(self.cfg.params_file)
         self.log.info("safe_state", n_rps=0.0, rudder_rad=0.0, armed=False)
         eventlog.close()
 
@@ -295,6 +335,8 @@ def main(args: argparse.Namespace) -> int:
             print(f"{args.config}: {line}" if not line.startswith(str(args.config)) else line,
                   file=sys.stderr)
         return 2
+    for line in config_warnings(cfg):
+        print(f"{args.config}: warning: {line}", file=sys.stderr)
     log_dir = Path(args.log_dir) if args.log_dir else None
     daemon = Daemon(cfg, log_dir=log_dir)
     return asyncio.run(daemon.run())
