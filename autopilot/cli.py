@@ -6,6 +6,7 @@ import argparse
 import sys
 from collections.abc import Callable, Sequence
 
+from autopilot import __version__
 from autopilot.config import ConfigError, config_warnings, load_config
 
 Handler = Callable[[argparse.Namespace], int]
@@ -41,6 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="autopilot",
         description="Distance-keeping tracking autopilot (BOMPC) for a vessel.",
     )
+    parser.add_argument("--version", action="version", version=f"autopilot {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     config = sub.add_parser("config", help="configuration tools")
@@ -60,6 +62,9 @@ def build_parser() -> argparse.ArgumentParser:
         ("sim", "run the daemon and the simulator in one virtual-time loop"),
         ("bench", "controller step timing"),
         ("params", "list every parameter with unit, range and default"),
+        ("service", "install the daemon as a systemd service on the boat's computer"),
+        ("devices", "serial ports, their USB ids, and the configured device each one is"),
+        ("doctor", "check what stops the boat from working, one line per check"),
     ):
         _register(name, sub.add_parser(name, help=helptext))
     return parser
@@ -70,7 +75,8 @@ def _register(name: str, parser: argparse.ArgumentParser) -> None:
     import importlib
 
     module_name = {"run": "autopilot.daemon", "sim": "autopilot.sim", "bench": "autopilot.bench",
-                   "params": "autopilot.params_cli"}[name]
+                   "params": "autopilot.params_cli", "service": "autopilot.service",
+                   "devices": "autopilot.devices", "doctor": "autopilot.doctor"}[name]
     module = importlib.import_module(module_name)
     module.add_arguments(parser)
     parser.set_defaults(handler=module.main)

@@ -26,6 +26,7 @@ from autopilot import eventlog
 from autopilot.config import Config, ConfigError, config_warnings, load_config, param_defaults
 from autopilot.gcs.link import GcsLink
 from autopilot.params import ParamStore, atomic_write
+from autopilot.sdnotify import Notifier
 from autopilot.vehicle import VehicleCore
 from drivers.gnss import GnssDecoder
 from drivers.messages import ActuatorFeedback
@@ -35,6 +36,8 @@ from drivers.transport import MemoryHub, ReconnectingLink
 from mpc.vessel import load_vessel
 
 STATUS_FILE = "status.json"
+READY_WAIT_S = 10.0
+"""Longest wait for every device link before READY=1 (a missing device is then a failsafe)."""
 
 
 def limit_blas_threads() -> int:
@@ -57,8 +60,12 @@ class Daemon:
                  log_dir: Path | None = None, console_log: bool = True,
                  wall_clock: Callable[[], float] = time.time,
                  gcs_endpoints: list[str] | None = None,
-                 origin: tuple[float, float, float] | None = None) -> None:
+                 origin: tuple[float, float, float] | None = None,
+                 notifier: Notifier | None = None, log_format: str = "text") -> None:
         self.cfg = cfg
+        self.notifier = notifier
+        """systemd's notification socket (READY, WATCHDOG, STATUS); None outside systemd."""
+        self._log_format = log_format
         self.hub = hub
         self.log_dir = log_dir if log_dir is not None else cfg.resolve(cfg.logging.dir)
         self._console_log = console_log
@@ -136,6 +143,8 @@ class Daemon:
               ) -> ReconnectingLink:
         def on_state(up: bool) -> None:
             self.log.info("device_link", device=name, connected=up)
+            if self.notifier is not None and self.started:
+                self.notifier.status(self._links_status())
 
         return ReconnectingLink(url, on_data, name=name, hub=self.hub, on_state=on_state,
                                 idle_timeout_s=5.0)
@@ -195,6 +204,8 @@ class Daemon:
         next_t = loop.time()
         while True:
             self.core.control_step(loop.time())
+            if self.notifier is not None:  # a hung step stops the pets: systemd restarts us
+                self.notifier.watchdog()
             next_t += period
             await asyncio.sleep(max(0.0, next_t - loop.time()))
 
@@ -251,7 +262,8 @@ class Daemon:
         """Run every task until stopped; always end in the safe state."""
         loop = asyncio.get_running_loop()
         eventlog.configure(self.log_dir, self.cfg.logging.level, self.cfg.logging.rotate_mb,
-                           self.cfg.logging.keep, console=self._console_log, clock=loop.time)
+                           self.cfg.logging.keep, console=self._console_log, clock=loop.time,
+                           console_format=self._log_format)
         if install_signals:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 with contextlib.suppress(NotImplementedError, RuntimeError):
@@ -284,6 +296,8 @@ class Daemon:
                 tg.create_task(self._status_loop(), name="status")
                 tg.create_task(self.gcs.run(), name="gcs")
                 tg.create_task(self._wait_stop(), name="stop")
+                if self.notifier is not None:
+                    tg.create_task(self._notify_ready(), name="ready")
         except* _Stopped:
             self.log.info("daemon_stop", reason="signal or request")
         except* Exception as group:
@@ -291,8 +305,37 @@ class Daemon:
             for exc in group.exceptions:
                 self.log.error("task_died", error=f"{type(exc).__name__}: {exc}")
         finally:
+            if self.notifier is not None:
+                self.notifier.stopping()
             await self._safe_state()
         return rc
+
+    async def _notify_ready(self) -> None:
+        """READY=1 once the ground-station endpoints are open and every device link is up.
+
+        A device still down after READY_WAIT_S does not fail the start: the daemon runs,
+        holds and reports it (failsafe, STATUS line), as it does when one drops later.
+        """
+        if self.notifier is None or self.gcs is None:
+            return
+        with contextlib.suppress(TimeoutError):
+            async with asyncio.timeout(READY_WAIT_S):
+                await asyncio.gather(*(link.wait_connected() for link in self.links.values()))
+        while len(self.gcs.endpoints) < len(self.gcs.specs):
+            await asyncio.sleep(0.05)
+        usec = self.notifier.watchdog_usec
+        if usec is not None and 2.0 * self.cfg.control.period_s > usec / 1e6:
+            self.log.warning("watchdog_too_short", watchdog_s=usec / 1e6,
+                             control_period_s=self.cfg.control.period_s)
+        self.notifier.ready(self._links_status())
+        self.log.info("ready", links={n: link.connected for n, link in self.links.items()})
+
+    def _links_status(self) -> str:
+        """The STATUS= line: which device links are up and which are down."""
+        up = sorted(n for n, link in self.links.items() if link.connected)
+        down = sorted(n for n, link in self.links.items() if not link.connected)
+        return (f"links up: {', '.join(up) or 'none'}"
+                + (f"; down: {', '.join(down)}" if down else ""))
 
     async def _wait_stop(self) -> None:
         await self._stop.wait()
@@ -324,6 +367,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of `autopilot run`."""
     parser.add_argument("--config", default="config.toml", help="config file (config.toml)")
     parser.add_argument("--log-dir", default=None, help="override [logging] dir")
+    parser.add_argument("--log-format", choices=("text", "json"),
+                        default="json" if os.environ.get("JOURNAL_STREAM") else "text",
+                        help="console log: readable text on stderr, or JSON lines on stdout "
+                             "(the default under systemd, for journald)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -338,8 +385,13 @@ def main(args: argparse.Namespace) -> int:
     for line in config_warnings(cfg):
         print(f"{args.config}: warning: {line}", file=sys.stderr)
     log_dir = Path(args.log_dir) if args.log_dir else None
-    daemon = Daemon(cfg, log_dir=log_dir)
-    return asyncio.run(daemon.run())
+    notifier = Notifier.from_env()
+    daemon = Daemon(cfg, log_dir=log_dir, notifier=notifier, log_format=args.log_format)
+    try:
+        return asyncio.run(daemon.run())
+    finally:
+        if notifier is not None:
+            notifier.close()
 
 
 def health_main(args: argparse.Namespace) -> int:

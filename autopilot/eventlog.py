@@ -189,11 +189,14 @@ def _add_loop_time(clock: Any) -> Any:
 def configure(
     log_dir: Path | None, level: str = "info", rotate_mb: float = 50.0, keep: int = 10,
     console: bool = True, clock: Any = None, file_name: str = "events.jsonl",
+    console_format: str = "text",
 ) -> Path | None:
     """Send structlog events to ``log_dir/file_name`` (JSON lines) and the console.
 
     ``clock`` (e.g. ``loop.time``) stamps each event with the daemon's time ``t``; the wall
-    time goes in ``ts`` for people reading the file.
+    time goes in ``ts`` for people reading the file. ``console_format="json"`` writes the
+    console's events as JSON lines on stdout instead (for journald under systemd), each led
+    by its syslog priority (``<3>``) when stdout is the journal's stream.
     """
     global _file_handler
     _file_handler = None
@@ -226,7 +229,15 @@ def configure(
             foreign_pre_chain=pre))
         for root in roots:
             root.addHandler(fh)
-    if console:
+    if console and console_format == "json":
+        jh = logging.StreamHandler(sys.stdout)
+        jh.setFormatter(_JournalFormatter(
+            processors=[structlog.stdlib.ProcessorFormatter.remove_processors_meta,
+                        structlog.processors.JSONRenderer(sort_keys=False)],
+            foreign_pre_chain=pre))
+        for root in roots:
+            root.addHandler(jh)
+    elif console:
         ch = logging.StreamHandler(sys.stderr)
         ch.setFormatter(structlog.stdlib.ProcessorFormatter(
             processors=[structlog.stdlib.ProcessorFormatter.remove_processors_meta,
@@ -241,6 +252,37 @@ def configure(
         cache_logger_on_first_use=False,
     )
     return path
+
+
+_PRIORITY = {logging.DEBUG: 7, logging.INFO: 6, logging.WARNING: 4, logging.ERROR: 3,
+             logging.CRITICAL: 2}
+"""syslog priorities (sd-daemon(3) prefixes) of the logging levels."""
+
+
+def _stdout_is_journal() -> bool:
+    """True if stdout is the stream systemd connected to the journal ($JOURNAL_STREAM)."""
+    import os
+
+    dev, _, ino = os.environ.get("JOURNAL_STREAM", "").partition(":")
+    try:
+        st = os.fstat(sys.stdout.fileno())
+    except (OSError, ValueError):
+        return False
+    return f"{st.st_dev}" == dev and f"{st.st_ino}" == ino
+
+
+class _JournalFormatter(structlog.stdlib.ProcessorFormatter):
+    """JSON lines; prefixed with `<priority>` when journald reads them (`journalctl -p`)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._prefix = _stdout_is_journal()
+
+    def format(self, record: logging.LogRecord) -> str:
+        line = super().format(record)
+        if self._prefix:
+            return f"<{_PRIORITY.get(record.levelno, 6)}>{line}"
+        return line
 
 
 def get_logger(name: str = "autopilot") -> Any:

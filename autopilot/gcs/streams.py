@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import development as mavlink
 
+from autopilot import version_triple
 from autopilot.gcs.transport import Message
 from autopilot.gcs.vehicle import GnssReceiver, SensorHealth, Telemetry, Vehicle
 from autopilot.params import ParamStore
@@ -357,9 +358,9 @@ STREAM_BY_ID: dict[int, Stream] = {s.msg_id: s for s in STREAMS}
 class VersionInfo:
     """What AUTOPILOT_VERSION reports about this software and board."""
 
-    major: int = 0
-    minor: int = 1
-    patch: int = 0
+    major: int = version_triple()[0]
+    minor: int = version_triple()[1]
+    patch: int = version_triple()[2]
     vendor_id: int = 0
     product_id: int = 0
     uid: int = 0
