@@ -260,8 +260,15 @@ def register_serve(sub: Any) -> None:
     serve.configure(p)
 
 
+def register_campaign(sub: Any) -> None:
+    """``sitl campaign``: many runs on Dask, resumable, with a report (sitl/campaign_cli.py)."""
+    from sitl import campaign_cli
+
+    campaign_cli.add_parser(sub)
+
+
 GROUPS: list[Callable[[Any], None]] = [register_manoeuvre, register_vessel, register_run,
-                                       register_serve]
+                                       register_serve, register_campaign]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -47,7 +47,7 @@ _DECIMALS = {
     "range_min_m": 4,
     "rudder_travel_deg": 3,
     "prop_travel_rps": 4,
-    "prop_energy_kj": 2,
+    "prop_energy_kj": 5,
     "sim_s": 3,
     "step_ms_median": 3,
     "step_ms_p99": 3,
