@@ -22,7 +22,7 @@ def _run_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="sitl campaign", description="Run a campaign spec on Dask (resumable).")
     p.add_argument("spec", metavar="SPEC.toml", help="the campaign spec")
     p.add_argument("--out", default=None, metavar="DIR",
-                   help="results folder (default campaigns/<spec name>); rerun to resume")
+                   help="results folder (default runs/campaign-<spec name>); rerun to resume")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                    help="an existing Dask scheduler (default: a local cluster)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
@@ -85,7 +85,7 @@ def _run(args: argparse.Namespace) -> int:
         return 2
     try:
         spec = load_spec(args.spec)
-        out = Path(args.out) if args.out else Path("campaigns") / spec.name
+        out = Path(args.out) if args.out else Path("runs") / f"campaign-{spec.name}"
         outcome = run_campaign(spec, out, scheduler=args.scheduler, workers=args.workers,
                                retry_failed=args.retry_failed)
     except CampaignError as exc:

@@ -1,0 +1,68 @@
+"""The standard campaign (campaigns/standard.toml) on a local cluster of 1 and of 2 workers.
+
+Prints the wall time of each, the yardstick (../shared/bench/yardstick.py, median of 7)
+taken before, between and after, and the ratio of the 2-worker time to half the 1-worker
+time (ideal 1.0; the bound is 1.3). Each run starts from an empty results folder. Heavy:
+run it alone. ``python benchmarks/campaign_scaling.py [--spec FILE] [--out DIR]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+YARDSTICK = REPO.parent.parent / "shared" / "bench" / "yardstick.py"
+
+
+def yardstick_ms() -> float | None:
+    """The machine yardstick in ms, or None where the shared file is absent."""
+    for path in (YARDSTICK, Path("/work/shared/bench/yardstick.py")):
+        if path.is_file():
+            out = subprocess.run([sys.executable, str(path)], capture_output=True, text=True,
+                                 check=True)
+            return float(out.stdout.strip())
+    return None
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--spec", default=str(REPO / "campaigns" / "standard.toml"))
+    ap.add_argument("--out", default=str(REPO / "runs" / "campaign-scaling"))
+    args = ap.parse_args()
+    from sitl.campaign import load_spec, run_campaign
+
+    spec = load_spec(args.spec)
+    sticks = [yardstick_ms()]
+    walls = {}
+    for workers in (1, 2):
+        out = Path(args.out) / f"workers-{workers}"
+        shutil.rmtree(out, ignore_errors=True)
+        t0 = time.perf_counter()
+        outcome = run_campaign(spec, out, workers=workers)
+        walls[workers] = time.perf_counter() - t0
+        print(f"{workers} worker(s): {outcome.ran} runs, {outcome.failed} failed, "
+              f"{walls[workers]:.1f} s wall", flush=True)
+        sticks.append(yardstick_ms())
+    ys = [s for s in sticks if s is not None]
+    ratio = walls[2] / (walls[1] / 2.0)
+    result = {"runs": outcome.total, "wall_1_worker_s": round(walls[1], 1),
+              "wall_2_workers_s": round(walls[2], 1), "ratio_to_ideal_half": round(ratio, 3),
+              "yardstick_ms": sticks,
+              "yardstick_median_ms": round(statistics.median(ys), 3) if ys else None}
+    if ys:
+        scale = 2.41 / statistics.median(ys)
+        result["quiet_equivalent_1_worker_s"] = round(walls[1] * scale, 1)
+        result["quiet_equivalent_2_workers_s"] = round(walls[2] * scale, 1)
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
