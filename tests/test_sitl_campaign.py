@@ -273,3 +273,39 @@ duration_s = 40.0
     # The same rows as an undisturbed run.
     calm = run_campaign(spec, tmp_path / "calm", workers=1)
     assert _by_cell(read_rows(calm.results)) == _by_cell(rows)  # type: ignore[arg-type]
+
+
+def test_progress_is_a_bar_with_eta_on_a_terminal_and_plain_lines_otherwise() -> None:
+    import io
+    import pty
+
+    from sitl.campaign import _Progress
+
+    row = {"scenario": "s", "controller": "pid", "seed": 1, "status": "ok"}
+    plain = io.StringIO()
+    p = _Progress(4, 1, plain)
+    p.update(row)
+    p.close()
+    assert plain.getvalue().startswith("[2/4] s pid seed 1: ok (elapsed ")
+    assert "ETA " in plain.getvalue()
+    import fcntl
+    import struct
+    import termios
+
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))  # 100 columns
+    with open(slave, "w") as tty:
+        p = _Progress(4, 1, tty)
+        p.update(row)
+        p.close()
+    import select
+
+    chunks = []
+    while select.select([master], [], [], 0.5)[0]:
+        try:
+            chunks.append(os.read(master, 4096))
+        except OSError:  # the slave end is closed
+            break
+    os.close(master)
+    text = b"".join(chunks).decode()
+    assert "2/4" in text and "<" in text and "run/s" in text  # tqdm: elapsed<ETA, rate
