@@ -226,11 +226,12 @@ def parse_spec(data: Mapping[str, Any], src: str = "<spec>") -> CampaignSpec:
     scenarios = _str_list(src, data, "scenarios")
     for suite in _str_list(src, data, "suites"):
         try:
-            scenarios.extend(suite_scenarios(suite))
+            scenarios.extend(suite_scenarios(_near_spec(src, suite)))
         except ScenarioError as exc:
             raise _fail(src, "suites", str(exc)) from None
     if not scenarios:
         raise _fail(src, "scenarios", "no scenarios (give scenarios and/or suites)")
+    scenarios = [_near_spec(src, ref) for ref in scenarios]
     controllers = _str_list(src, data, "controllers") or list(CONTROLLERS)
     for c in controllers:
         if c not in CONTROLLERS:
@@ -252,6 +253,16 @@ def parse_spec(data: Mapping[str, Any], src: str = "<spec>") -> CampaignSpec:
         engine=engine, duration_s=None if duration is None else float(duration),
         parameters=_parameters(src, data.get("parameters", {})), source=src,
     )
+
+
+def _near_spec(src: str, ref: str) -> str:
+    """A scenario path relative to the spec file's folder, when it is not one from here."""
+    from sitl.scenario import _suite_member
+
+    if Path(ref).exists() or _suite_member(ref) is not None or Path(ref).is_absolute():
+        return ref
+    beside = Path(src).parent / ref
+    return str(beside) if src != "<spec>" and beside.exists() else ref
 
 
 def load_spec(path: str | Path) -> CampaignSpec:

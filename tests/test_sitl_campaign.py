@@ -309,3 +309,42 @@ def test_progress_is_a_bar_with_eta_on_a_terminal_and_plain_lines_otherwise() ->
     os.close(master)
     text = b"".join(chunks).decode()
     assert "2/4" in text and "<" in text and "run/s" in text  # tqdm: elapsed<ETA, rate
+
+
+def test_scenario_paths_in_a_spec_may_be_relative_to_its_folder(tmp_path: Path) -> None:
+    import shutil
+    from importlib import resources
+
+    (tmp_path / "mine").mkdir()
+    src = resources.files("sitl") / "suites" / "standard" / "paper-sine.toml"
+    shutil.copy(str(src), tmp_path / "mine" / "sine.toml")
+    spec = load_spec(_spec(tmp_path, 'scenarios = ["mine/sine.toml"]\nsuites = ["mine"]\n'))
+    assert spec.scenarios == (str(tmp_path / "mine" / "sine.toml"),)
+    assert {c["scenario"] for c in expand(spec)} == {"paper-sine"}
+
+
+def test_ctrl_c_keeps_the_finished_cells_and_exits_130(tmp_path: Path) -> None:
+    spec_path = _spec(tmp_path, """
+scenarios = ["standard/turn-reversals"]
+seeds = { first = 1, count = 10 }
+controllers = ["pid"]
+duration_s = 40.0
+""")
+    res = tmp_path / "res"
+    cmd = [sys.executable, "-m", "sitl.cli", "campaign", str(spec_path), "--out", str(res),
+           "--workers", "1"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not list((res / "parts").glob("*.parquet")):
+            time.sleep(0.05)
+        os.kill(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    assert "interrupted; the finished cells are kept" in err
+    kept = len(list((res / "parts").glob("*.parquet")))
+    assert 1 <= kept < 10
