@@ -171,6 +171,16 @@ duration_s = 40.0
             time.sleep(0.05)
         os.kill(proc.pid, signal.SIGKILL)  # the driver alone, as kill -9 PID
         proc.wait(timeout=10)
+        # Its worker processes notice their parent is gone and exit: nothing left behind.
+        deadline = time.monotonic() + 30
+        left = True
+        while left and time.monotonic() < deadline:
+            try:
+                os.killpg(proc.pid, 0)
+                time.sleep(0.2)
+            except ProcessLookupError:
+                left = False
+        assert not left, "worker processes outlived the killed driver"
     finally:
         with contextlib.suppress(ProcessLookupError):  # its orphaned workers go too
             os.killpg(proc.pid, signal.SIGKILL)
