@@ -358,3 +358,18 @@ duration_s = 40.0
     assert "interrupted; the finished cells are kept" in err
     kept = len(list((res / "parts").glob("*.parquet")))
     assert 1 <= kept < 10
+
+
+def test_the_daemon_engine_runs_autopilot_sim_per_cell(tmp_path: Path) -> None:
+    """engine = "daemon": each cell is a whole `autopilot sim` (a subprocess of the worker)."""
+    spec = parse_spec({"scenarios": ["standard/turn-reversals"], "seeds": [1],
+                       "engine": "daemon", "duration_s": 6.0,
+                       "parameters": {"values": {"controller.bompc.n_p": [6]}}})
+    out = run_campaign(spec, tmp_path / "res", workers=1)
+    rows = {r["controller"]: r for r in read_rows(out.results)}  # type: ignore[arg-type]
+    assert sorted(rows) == ["bompc", "pid"]
+    for r in rows.values():
+        assert r["status"] == "ok", r["error"]
+        assert r["engine"] == "daemon" and r["sim_s"] == pytest.approx(6.0, abs=0.2)
+        assert r["follow_engaged_s"] is not None  # the daemon's operator engaged FOLLOW
+    assert json.loads(rows["bompc"]["params"]) == {"controller.bompc.n_p": 6}

@@ -82,3 +82,24 @@ def test_sitl_run_takes_a_suite_and_prints_one_row_per_scenario_and_controller(
     assert out["paper-sine"]["pid"]["sim_s"] == 3.0
     assert main(["run", "--suite", "nonesuch"]) == 2
     assert "no such built-in suite" in capsys.readouterr().err
+
+
+def test_autopilot_sim_takes_a_suite_and_writes_one_run_folder_per_scenario(
+        tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    import json
+    import shutil
+
+    from autopilot.cli import main
+
+    src = resources.files("sitl") / "suites" / "standard"
+    suite = tmp_path / "suite"
+    suite.mkdir()
+    for name in ("turn-reversals", "paper-sine"):
+        shutil.copy(str(src / f"{name}.toml"), suite / f"{name}.toml")
+    out = tmp_path / "runs"
+    assert main(["sim", "--suite", str(suite), "--duration", "3", "--no-plots", "--json",
+                 "--out", str(out)]) == 0
+    lines = [json.loads(ln) for ln in capsys.readouterr().out.splitlines() if ln.startswith("{")]
+    assert len(lines) == 2 and all(m["sim_s"] == 3.0 for m in lines)
+    assert sorted(p.name for p in out.iterdir()) == ["paper-sine", "turn-reversals"]
+    assert all((out / n / "metrics.json").is_file() for n in ("paper-sine", "turn-reversals"))
