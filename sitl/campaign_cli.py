@@ -88,8 +88,8 @@ def _run(args: argparse.Namespace) -> int:
         out = Path(args.out) if args.out else Path("runs") / f"campaign-{spec.name}"
         outcome = run_campaign(spec, out, scheduler=args.scheduler, workers=args.workers,
                                retry_failed=args.retry_failed)
-    except CampaignError as exc:
-        print(f"sitl campaign: {str(exc).splitlines()[0]}", file=sys.stderr)
+    except CampaignError as exc:  # "campaign SPEC: key: rule"
+        print(f"sitl {str(exc).splitlines()[0]}", file=sys.stderr)
         return 2
     except OSError as exc:  # cannot reach the scheduler, cannot write the folder
         print(f"sitl campaign: {str(exc).splitlines()[0]}", file=sys.stderr)

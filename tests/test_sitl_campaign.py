@@ -373,3 +373,17 @@ def test_the_daemon_engine_runs_autopilot_sim_per_cell(tmp_path: Path) -> None:
         assert r["engine"] == "daemon" and r["sim_s"] == pytest.approx(6.0, abs=0.2)
         assert r["follow_engaged_s"] is not None  # the daemon's operator engaged FOLLOW
     assert json.loads(rows["bompc"]["params"]) == {"controller.bompc.n_p": 6}
+
+
+def test_the_campaign_command_gives_one_line_and_exit_2_on_bad_input(
+        tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    from sitl.cli import main
+
+    bad = _spec(tmp_path, 'scenarios = ["paper-sine"]\nengine = "ray"\n')
+    assert main(["campaign", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err == f"sitl campaign {bad}: engine: must be one of sitl, daemon, got 'ray'\n"
+    assert main(["campaign", str(tmp_path / "none.toml")]) == 2
+    assert "cannot read file" in capsys.readouterr().err
+    assert main(["campaign", str(bad), "--workers", "0"]) == 2
+    assert capsys.readouterr().err == "sitl campaign: --workers: must be >= 1\n"
