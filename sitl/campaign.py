@@ -378,6 +378,8 @@ def code_version() -> str:
     installed package's version."""
     here = Path(__file__).resolve().parent.parent
     try:
+        if not (here / "pyproject.toml").is_file():  # an installed copy, not a source tree
+            raise OSError("not a source tree")
         out = subprocess.run(["git", "describe", "--always", "--dirty", "--tags"], cwd=here,
                              capture_output=True, text=True, timeout=10, check=True)
         if out.stdout.strip():
