@@ -53,6 +53,8 @@ FEEDBACK_TOLERANCE_RPS = 0.25
 FEEDBACK_TOLERANCE_RAD = math.radians(5.0)
 FEEDBACK_DISAGREE_S = 3.0
 """The board's measured n/δ may lag the setpoint; disagreeing longer than this is a fault."""
+PREARM_REPEAT_S = 30.0
+"""A standing pre-arm problem (a corrupt params file) is re-announced this often, disarmed."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -124,6 +126,10 @@ class VehicleCore:
         self.announced = 0
         """Announcements made (each is one event in the log and one STATUSTEXT)."""
         self.now_s = 0.0
+        self._integrity_said_t = -math.inf
+        self._integrity_said_gcs = 0
+        self.logging_problem: Callable[[], str] = lambda: ""
+        """What is wrong with the logs ("" when they are written): a pre-arm reason."""
 
     # ---- wiring ----------------------------------------------------------------------
     def _announce(self, severity: int, text: str, **context: Any) -> None:
@@ -231,12 +237,19 @@ class VehicleCore:
         sol = self.nav.solution(now)
         reasons = []
         fs = self.settings()
+        if self.params.integrity_problem:
+            reasons.append(self.params.integrity_problem)
         if not sol.fix_age_s <= fs.gnss_timeout_s:
             reasons.append("no GNSS fix")
         elif not sol.heading_age_s <= fs.heading_timeout_s:
             reasons.append("no heading")
         elif not sol.valid:
             reasons.append(f"navigation {sol.status}")
+        if sol.conflict:
+            reasons.append(f"GNSS conflict: {sol.conflict}")
+        logging_problem = self.logging_problem()
+        if logging_problem:
+            reasons.append(f"logging degraded: {logging_problem}")
         fb = self.feedback
         if not fb.fresh(now, fs.actuator_timeout_s):
             reasons.append("no actuator link")
@@ -349,11 +362,24 @@ class VehicleCore:
         """One T_c step: sample → events → transition → control → publish."""
         self.now_s = now_s
         self._apply_params()
+        self._say_integrity(now_s)
         own, target, health = self._sample(now_s)
         events = self.monitor.update(health, self.settings())
         self._transition(events)
         command = self._control(now_s, own, target)
         return self._publish(now_s, command, own, target, health)
+
+    def _say_integrity(self, now_s: float) -> None:
+        """Announce a corrupt params file at start, to each newly heard GCS, and every 30 s."""
+        problem = self.params.integrity_problem
+        if not problem or self.armed_:
+            return
+        heard = self.gcs_heartbeat.count > 0 and self._integrity_said_gcs == 0
+        if heard or now_s - self._integrity_said_t >= PREARM_REPEAT_S:
+            self._integrity_said_t = now_s
+            self._integrity_said_gcs = self.gcs_heartbeat.count
+            self._announce(SEV_CRITICAL, f"PreArm: {problem}", kind="params_corrupt",
+                           problem=problem)
 
     def _sample(self, now_s: float) -> tuple[OwnShip | None, TargetTrack | None, Health]:
         """Read every input with its age."""
@@ -377,6 +403,7 @@ class VehicleCore:
             fix_degraded=sol.degraded or (sol.status != "no-fix"
                                           and sol.quality < FixQuality.RTK_FIXED),
             heading_age_s=sol.heading_age_s,
+            fix_conflict=bool(sol.conflict),
             target_age_s=self.tracker.age_s(now_s),
             actuator_age_s=self.feedback.age_s(now_s),
             actuator_fault=fault,
@@ -409,6 +436,11 @@ class VehicleCore:
                 SEV_WARNING if ev.raised else SEV_INFO)
             self._announce(sev, ev.message, kind="failsafe", name=ev.name, raised=ev.raised,
                            action=ev.action.value)
+            if (ev.raised and ev.name == "Actuator" and self.armed_
+                    and settings.actuator_disarm):
+                self.armed_ = False  # HOLD and disarm: the board is not answering (FS_ACT_ACT)
+                self._announce(SEV_CRITICAL, "Disarmed: Actuator failsafe", kind="disarmed",
+                               reason="failsafe: Actuator")
         holding = self.monitor.holding(self.mode.number, settings)
         if holding and self.mode.number is not ModeNumber.HOLD:
             if self.mode.number is ModeNumber.FOLLOW:
@@ -583,6 +615,7 @@ def build_telemetry(core: VehicleCore) -> gv.Telemetry:
         prop_max_rps=core.n_limit_rps, rudder_max_rad=core.rudder_limit_rad,
         supply_voltage_v=fb.supply_v if fb else math.nan,
         health_gps=gv.SensorHealth(gnss_present, gnss_present, "GNSS" not in fs and
+                                   "GNSS Conflict" not in fs and
                                    health is not None and math.isfinite(health.fix_age_s)),
         health_heading=gv.SensorHealth(gnss_present, gnss_present, "Heading" not in fs and
                                        health is not None and

@@ -12,6 +12,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+from autopilot import version_triple
 from autopilot.gcs import dialect as mavlink
 from autopilot.gcs.dialect_gen import DEFINITIONS_COMMIT
 from autopilot.gcs.transport import Message
@@ -373,9 +374,9 @@ STREAM_BY_ID: dict[int, Stream] = {s.msg_id: s for s in STREAMS}
 class VersionInfo:
     """What AUTOPILOT_VERSION reports about this software and board."""
 
-    major: int = 0
-    minor: int = 1
-    patch: int = 0
+    major: int = version_triple()[0]
+    minor: int = version_triple()[1]
+    patch: int = version_triple()[2]
     vendor_id: int = 0
     product_id: int = 0
     uid: int = 0
