@@ -53,8 +53,8 @@ def _key(tmp: Path, data: bytes) -> str:
 # (id, the key the one line must name, a function of tmp giving {table: extra lines})
 CASES = [
     # ground-station endpoints: URLs parsed whole
-    ("gcs_udp_double_slash", "gcs.endpoints",
-     lambda t: {"gcs": 'endpoints = ["udp://0.0.0.0:14550"]'}),
+    ("gcs_udp_no_port", "gcs.endpoints",
+     lambda t: {"gcs": 'endpoints = ["udp://0.0.0.0"]'}),
     ("gcs_host_300", "gcs.endpoints", lambda t: {"gcs": 'endpoints = ["udpout:300.1.1.1:14550"]'}),
     ("gcs_host_unresolvable", "gcs.endpoints",
      lambda t: {"gcs": 'endpoints = ["udpout:no-such-host.invalid:14550"]'}),
@@ -151,6 +151,19 @@ def test_base_config_passes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     """The base every broken case starts from is itself valid and quiet."""
     rc, lines, out = _check(_write(tmp_path, _base(tmp_path)), capsys)
     assert rc == 0 and lines == [] and out.strip() == "config OK"
+
+
+def test_udp_url_with_slashes_is_the_listening_endpoint(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`udp://0.0.0.0:14550` is read in the devices' one URL grammar: udpin on that port."""
+    from drivers.transport import parse_url
+
+    base = _base(tmp_path)
+    doc = _write(tmp_path, _merge(base, {"gcs": 'endpoints = ["udp://0.0.0.0:14550"]'}))
+    rc, lines, out = _check(doc, capsys)
+    assert rc == 0 and lines == [], out
+    ep = parse_url("udp://0.0.0.0:14550")
+    assert (ep.scheme, ep.host, ep.port) == ("udpin", "0.0.0.0", 14550)
 
 
 def test_absent_device_is_a_warning_line_not_an_error(
