@@ -23,9 +23,10 @@ from pathlib import Path
 from typing import Any
 
 from autopilot import eventlog
-from autopilot.config import Config, ConfigError, load_config, param_defaults
-from autopilot.gcs import GcsLink
+from autopilot.config import Config, ConfigError, config_warnings, load_config, param_defaults
+from autopilot.gcs.link import GcsLink
 from autopilot.params import ParamStore, atomic_write
+from autopilot.sdnotify import Notifier
 from autopilot.vehicle import VehicleCore
 from drivers.gnss import GnssDecoder
 from drivers.messages import ActuatorFeedback
@@ -35,6 +36,21 @@ from drivers.transport import MemoryHub, ReconnectingLink
 from mpc.vessel import load_vessel
 
 STATUS_FILE = "status.json"
+READY_WAIT_S = 10.0
+"""Longest wait for every device link before READY=1 (a missing device is then a failsafe)."""
+
+
+def limit_blas_threads() -> int:
+    """One thread for every BLAS and OpenMP pool loaded in this process; the most left.
+
+    The controller's QPs are tiny: a second BLAS thread only spins (an idle OpenBLAS worker
+    burned 68 % of a core under clarabel), and the boat's computer has few cores. Pools are
+    limited as loaded, so this runs once the controller and its solver are imported.
+    """
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    threadpool_limits(limits=1)
+    return max((int(p["num_threads"]) for p in threadpool_info()), default=1)
 
 
 class Daemon:
@@ -44,8 +60,12 @@ class Daemon:
                  log_dir: Path | None = None, console_log: bool = True,
                  wall_clock: Callable[[], float] = time.time,
                  gcs_endpoints: list[str] | None = None,
-                 origin: tuple[float, float, float] | None = None) -> None:
+                 origin: tuple[float, float, float] | None = None,
+                 notifier: Notifier | None = None, log_format: str = "text") -> None:
         self.cfg = cfg
+        self.notifier = notifier
+        """systemd's notification socket (READY, WATCHDOG, STATUS); None outside systemd."""
+        self._log_format = log_format
         self.hub = hub
         self.log_dir = log_dir if log_dir is not None else cfg.resolve(cfg.logging.dir)
         self._console_log = console_log
@@ -55,6 +75,7 @@ class Daemon:
         self.gcs: GcsLink | None = None
         self.core = VehicleCore(cfg, self.vessel, self.params, announce=self._announce,
                                 origin=origin)
+        self.blas_threads = limit_blas_threads()
         self._gcs_endpoints = gcs_endpoints if gcs_endpoints is not None else cfg.gcs.endpoints
         self.links: dict[str, ReconnectingLink] = {}
         self.decoders: dict[str, Any] = {}
@@ -62,11 +83,32 @@ class Daemon:
         self._stop = asyncio.Event()
         self.log = eventlog.get_logger("daemon")
         self.started = False
+        self._logging_said = ""
+        self.core.logging_problem = self.logging_problem
 
     # ---- wiring --------------------------------------------------------------------------
     def _announce(self, severity: int, text: str) -> None:
         if self.gcs is not None:
             self.gcs.send_statustext(severity, text)
+
+    def logging_problem(self) -> str:
+        """What is wrong with the event log or the tlog ("" while both are written)."""
+        tlog = self.gcs.tlog if self.gcs is not None else None
+        return "; ".join(p for p in (eventlog.problem(), tlog.problem if tlog else "") if p)
+
+    def _check_logging(self) -> None:
+        """Retry the event log; announce a new event-log problem once, and its end.
+
+        The tlog's own problem is announced by the link as it happens.
+        """
+        eventlog.retry()
+        problem = eventlog.problem()
+        if problem and not self._logging_said:
+            self.log.error("logging_degraded", problem=problem)
+            self._announce(4, f"Logging degraded: {problem}")  # MAV_SEVERITY_WARNING
+        elif not problem and self._logging_said:
+            self.log.info("logging_restored", was=self._logging_said)
+        self._logging_said = problem
 
     def _make_links(self) -> None:
         """One reconnecting link per configured device; a missing URL is reported once."""
@@ -101,6 +143,8 @@ class Daemon:
               ) -> ReconnectingLink:
         def on_state(up: bool) -> None:
             self.log.info("device_link", device=name, connected=up)
+            if self.notifier is not None and self.started:
+                self.notifier.status(self._links_status())
 
         return ReconnectingLink(url, on_data, name=name, hub=self.hub, on_state=on_state,
                                 idle_timeout_s=5.0)
@@ -160,6 +204,8 @@ class Daemon:
         next_t = loop.time()
         while True:
             self.core.control_step(loop.time())
+            if self.notifier is not None:  # a hung step stops the pets: systemd restarts us
+                self.notifier.watchdog()
             next_t += period
             await asyncio.sleep(max(0.0, next_t - loop.time()))
 
@@ -188,6 +234,7 @@ class Daemon:
         last_write = -math.inf
         while True:
             await asyncio.sleep(1.0)
+            self._check_logging()
             if time.monotonic() - last_write < 1.0:
                 continue
             last_write = time.monotonic()
@@ -200,6 +247,8 @@ class Daemon:
                 "failsafes": list(report.failsafes) if report else [],
                 "links": {n: link.connected for n, link in self.links.items()},
                 "prearm": self.core.prearm_failures(),
+                "blas_threads": self.blas_threads,
+                "logging": self.logging_problem() or "ok",
             }
             with contextlib.suppress(OSError):
                 atomic_write(path, json.dumps(status).encode())
@@ -213,7 +262,8 @@ class Daemon:
         """Run every task until stopped; always end in the safe state."""
         loop = asyncio.get_running_loop()
         eventlog.configure(self.log_dir, self.cfg.logging.level, self.cfg.logging.rotate_mb,
-                           self.cfg.logging.keep, console=self._console_log, clock=loop.time)
+                           self.cfg.logging.keep, console=self._console_log, clock=loop.time,
+                           console_format=self._log_format)
         if install_signals:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 with contextlib.suppress(NotImplementedError, RuntimeError):
@@ -221,6 +271,7 @@ class Daemon:
         for problem in self.params.load_problems:
             self.log.warning("params_file_problem", problem=problem)
         self._make_links()
+        self.blas_threads = limit_blas_threads()  # pools a link's import may have loaded
         tlog = None
         if self.cfg.gcs.tlog:
             stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime(self._wall_clock()))
@@ -245,6 +296,8 @@ class Daemon:
                 tg.create_task(self._status_loop(), name="status")
                 tg.create_task(self.gcs.run(), name="gcs")
                 tg.create_task(self._wait_stop(), name="stop")
+                if self.notifier is not None:
+                    tg.create_task(self._notify_ready(), name="ready")
         except* _Stopped:
             self.log.info("daemon_stop", reason="signal or request")
         except* Exception as group:
@@ -252,8 +305,37 @@ class Daemon:
             for exc in group.exceptions:
                 self.log.error("task_died", error=f"{type(exc).__name__}: {exc}")
         finally:
+            if self.notifier is not None:
+                self.notifier.stopping()
             await self._safe_state()
         return rc
+
+    async def _notify_ready(self) -> None:
+        """READY=1 once the ground-station endpoints are open and every device link is up.
+
+        A device still down after READY_WAIT_S does not fail the start: the daemon runs,
+        holds and reports it (failsafe, STATUS line), as it does when one drops later.
+        """
+        if self.notifier is None or self.gcs is None:
+            return
+        with contextlib.suppress(TimeoutError):
+            async with asyncio.timeout(READY_WAIT_S):
+                await asyncio.gather(*(link.wait_connected() for link in self.links.values()))
+        while len(self.gcs.endpoints) < len(self.gcs.specs):
+            await asyncio.sleep(0.05)
+        usec = self.notifier.watchdog_usec
+        if usec is not None and 2.0 * self.cfg.control.period_s > usec / 1e6:
+            self.log.warning("watchdog_too_short", watchdog_s=usec / 1e6,
+                             control_period_s=self.cfg.control.period_s)
+        self.notifier.ready(self._links_status())
+        self.log.info("ready", links={n: link.connected for n, link in self.links.items()})
+
+    def _links_status(self) -> str:
+        """The STATUS= line: which device links are up and which are down."""
+        up = sorted(n for n, link in self.links.items() if link.connected)
+        down = sorted(n for n, link in self.links.items() if not link.connected)
+        return (f"links up: {', '.join(up) or 'none'}"
+                + (f"; down: {', '.join(down)}" if down else ""))
 
     async def _wait_stop(self) -> None:
         await self._stop.wait()
@@ -269,8 +351,9 @@ class Daemon:
             for _ in range(3):
                 with contextlib.suppress(Exception):
                     await link.write(frame)
-        with contextlib.suppress(OSError):
-            self.params.save(self.cfg.params_file)
+        if not self.params.integrity_problem:  # never bless values a corrupt file left
+            with contextlib.suppress(OSError):
+                self.params.save(self.cfg.params_file)
         self.log.info("safe_state", n_rps=0.0, rudder_rad=0.0, armed=False)
         eventlog.close()
 
@@ -284,6 +367,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of `autopilot run`."""
     parser.add_argument("--config", default="config.toml", help="config file (config.toml)")
     parser.add_argument("--log-dir", default=None, help="override [logging] dir")
+    parser.add_argument("--log-format", choices=("text", "json"),
+                        default="json" if os.environ.get("JOURNAL_STREAM") else "text",
+                        help="console log: readable text on stderr, or JSON lines on stdout "
+                             "(the default under systemd, for journald)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -295,9 +382,16 @@ def main(args: argparse.Namespace) -> int:
             print(f"{args.config}: {line}" if not line.startswith(str(args.config)) else line,
                   file=sys.stderr)
         return 2
+    for line in config_warnings(cfg):
+        print(f"{args.config}: warning: {line}", file=sys.stderr)
     log_dir = Path(args.log_dir) if args.log_dir else None
-    daemon = Daemon(cfg, log_dir=log_dir)
-    return asyncio.run(daemon.run())
+    notifier = Notifier.from_env()
+    daemon = Daemon(cfg, log_dir=log_dir, notifier=notifier, log_format=args.log_format)
+    try:
+        return asyncio.run(daemon.run())
+    finally:
+        if notifier is not None:
+            notifier.close()
 
 
 def health_main(args: argparse.Namespace) -> int:

@@ -9,13 +9,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
-from autopilot import gcs_vehicle as gv
 from autopilot.config import Config
 from autopilot.eventlog import get_logger
 from autopilot.failsafes import Action, FailsafeMonitor, Health, Settings
+from autopilot.gcs import vehicle as gv
 from autopilot.modes import (
     STOP,
     Command,
@@ -27,8 +27,8 @@ from autopilot.modes import (
     ModeNumber,
 )
 from autopilot.navigation import Navigator
-from autopilot.params import ParamStore
-from autopilot.targets import TargetTracker
+from autopilot.params import ParamStore, consumer_fields
+from autopilot.targets import TargetTracker, normalise_id
 from autopilot.topics import Topic
 from drivers.messages import (
     ActuatorFault,
@@ -53,6 +53,8 @@ FEEDBACK_TOLERANCE_RPS = 0.25
 FEEDBACK_TOLERANCE_RAD = math.radians(5.0)
 FEEDBACK_DISAGREE_S = 3.0
 """The board's measured n/δ may lag the setpoint; disagreeing longer than this is a fault."""
+PREARM_REPEAT_S = 30.0
+"""A standing pre-arm problem (a corrupt params file) is re-announced this often, disarmed."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,7 +72,7 @@ class StepReport:
 
 
 class VehicleCore:
-    """Modes, arming, failsafes and the control step (implements gcs_vehicle.Vehicle)."""
+    """Modes, arming, failsafes and the control step (implements gcs.vehicle.Vehicle)."""
 
     def __init__(self, cfg: Config, vessel: Vessel, params: ParamStore,
                  announce: Announce | None = None,
@@ -81,10 +83,9 @@ class VehicleCore:
         self.params = params
         self._announce_cb = announce
         self.log = get_logger("vehicle")
-        fs = cfg.failsafe
-        self.nav = Navigator(cfg.gnss, timeout_s=fs.gnss_timeout_s,
-                             heading_timeout_s=fs.heading_timeout_s, origin=origin)
-        self.tracker = TargetTracker(cfg.target, lose_after_s=fs.target_timeout_s)
+        self.nav = Navigator(cfg.gnss, origin=origin)
+        self.tracker = TargetTracker(cfg.target)
+        self._apply_to_inputs()
         self.feedback: Topic[ActuatorFeedback] = Topic("actuator_feedback", 10.0)
         self.gcs_heartbeat: Topic[int] = Topic("gcs_heartbeat", 1.0)
         self.monitor = FailsafeMonitor()
@@ -95,11 +96,14 @@ class VehicleCore:
         self.n_rate_rps_s = min(vessel.n_rate_max_rps_s, cfg.actuators.n_rate_max_rps_s)
         self.rudder_rate_rad_s = min(vessel.rudder_rate_max_rad_s,
                                      math.radians(cfg.actuators.rudder_rate_max_deg_s))
-        self.speed_limit_mps = cfg.control.speed_max_mps
+        self.speed_limit_mps = math.inf
+        """DO_CHANGE_SPEED's cap below SPD_MAX (none until one is given)."""
         self._overrides = dict(controller_overrides or {})
         """BompcParams fields that are not parameters (a scenario's [controller.bompc])."""
         self.step_listeners: list[Callable[[StepReport], None]] = []
-        self.controller: Controller = self._build_controller()
+        self.controller: Controller = build_controller(
+            cfg.control.controller, vessel, self._zone(), self._guidance(),
+            **self._controller_fields())
         self._modes: dict[ModeNumber, Mode] = {
             ModeNumber.MANUAL: ManualMode(self.n_limit_rps, self.rudder_limit_rad,
                                           vessel.reverse_allowed),
@@ -122,6 +126,10 @@ class VehicleCore:
         self.announced = 0
         """Announcements made (each is one event in the log and one STATUSTEXT)."""
         self.now_s = 0.0
+        self._integrity_said_t = -math.inf
+        self._integrity_said_gcs = 0
+        self.logging_problem: Callable[[], str] = lambda: ""
+        """What is wrong with the logs ("" when they are written): a pre-arm reason."""
 
     # ---- wiring ----------------------------------------------------------------------
     def _announce(self, severity: int, text: str, **context: Any) -> None:
@@ -134,47 +142,34 @@ class VehicleCore:
         self._params_dirty = True
         self.log.info("param_set", name=name, value=value)
 
-    def _p(self, name: str) -> Any:
-        return self.params.get(name)
-
     def _bompc_params(self) -> BompcParams:
+        """BOMPC's tunables: the MPC_* parameters over the scenario's overrides, and the limits."""
         base = replace(BompcParams(), **self._overrides) if self._overrides else BompcParams()
         return replace(
-            base,
-            q1=float(self._p("MPC_Q1")), r1=float(self._p("MPC_R1")),
-            q2=float(self._p("MPC_Q2")), r2=float(self._p("MPC_R2")),
-            r1_move=float(self._p("MPC_R1_MOVE")), r2_move=float(self._p("MPC_R2_MOVE")),
-            r1_travel=float(self._p("MPC_R1_TRAV")), r2_travel=float(self._p("MPC_R2_TRAV")),
-            regime_travel_weight=float(self._p("MPC_REG_TRAV")),
-            q_terminal=float(self._p("MPC_QTERM")), bias_gain=float(self._p("MPC_BIAS_K")),
-            n_p=int(self._p("MPC_NP")), n_c=int(self._p("MPC_NC")),
-            h_u=float(self._p("MPC_HU")), h_psi=float(self._p("MPC_HPSI")),
+            base, **consumer_fields("bompc", self.params.snapshot(), BompcParams),
             t_c_s=self.cfg.control.period_s, solver=self.cfg.control.solver,
             n_max_rps=self.n_limit_rps, rudder_max_rad=self.rudder_limit_rad,
             n_rate_max_rps_s=self.n_rate_rps_s, rudder_rate_max_rad_s=self.rudder_rate_rad_s,
         )
 
+    def _controller_fields(self) -> dict[str, Any]:
+        """The fields `mpc.controllers.build_controller` sets on the configured controller."""
+        if self.cfg.control.controller == "pid":
+            return {"dt_s": self.cfg.control.period_s}
+        params = self._bompc_params()
+        return {f.name: getattr(params, f.name) for f in fields(params)}
+
     def _zone(self) -> Zone:
-        return Zone(float(self._p("TRK_D1")), float(self._p("TRK_D2")), float(self._p("TRK_DT")))
+        """The tracking zone from the TRK_* parameters."""
+        return Zone(**consumer_fields("zone", self.params.snapshot(), Zone))
 
     def _guidance(self) -> GuidanceParams:
-        speed_max = min(float(self._p("SPD_MAX")), self.speed_limit_mps)
-        return GuidanceParams(
-            astern_gain=float(self._p("GUI_ASTERN_K")),
-            range_time_constant_s=float(self._p("GUI_TAU_S")),
-            closing_speed_max_mps=float(self._p("GUI_VCLOSE")),
-            turn_speed_mps=float(self._p("GUI_VTURN")),
-            speed_max_mps=speed_max,
-        )
-
-    def _build_controller(self) -> Controller:
-        name = self.cfg.control.controller
-        if name == "bompc":
-            return Bompc(self.vessel, self._zone(), self._bompc_params(), self._guidance())
-        return build_controller(name, self.vessel, self._zone(), self._guidance())
+        """The guidance from its parameters, its speed capped by DO_CHANGE_SPEED's limit."""
+        g = GuidanceParams(**consumer_fields("guidance", self.params.snapshot(), GuidanceParams))
+        return replace(g, speed_max_mps=min(g.speed_max_mps, self.speed_limit_mps))
 
     def _apply_params(self) -> None:
-        """Parameter changes take effect at the next controller step."""
+        """Parameter changes take effect at the next controller step, in every consumer."""
         if not self._params_dirty:
             return
         self._params_dirty = False
@@ -183,19 +178,23 @@ class VehicleCore:
         c.guidance = self._guidance()
         if isinstance(c, Bompc):
             c.set_params(self._bompc_params())
-        self.tracker.lose_after_s = float(self._p("FS_TGT_TMO"))
+        self._apply_to_inputs()
+
+    def _apply_to_inputs(self) -> None:
+        """Navigation's and the tracker's parameters (timeouts, the followed system id)."""
+        values = self.params.snapshot()
+        for name, value in consumer_fields("navigation", values).items():
+            setattr(self.nav, name, value)
+        tracker = consumer_fields("tracker", values)
+        self.tracker.lose_after_s = tracker["lose_after_s"]
+        if self.tracker.source == "mavlink":  # FOLL_SYSID names a MAVLink system
+            wanted = normalise_id(tracker["follow_sysid"])
+            if wanted != self.tracker.follow_id:
+                self.tracker.set_follow_id(wanted)
 
     def settings(self) -> Settings:
         """The failsafe settings from the FS_* parameters."""
-        return Settings(
-            gnss_timeout_s=float(self._p("FS_GNSS_TMO")),
-            heading_timeout_s=float(self._p("FS_HDG_TMO")),
-            target_timeout_s=float(self._p("FS_TGT_TMO")),
-            actuator_timeout_s=float(self._p("FS_ACT_TMO")),
-            gcs_timeout_s=float(self._p("FS_GCS_TMO")),
-            gcs_action=Action.HOLD if int(self._p("FS_GCS_ACT")) == 1 else Action.WARN,
-            resume_follow=bool(int(self._p("FS_RESUME"))),
-        )
+        return Settings(**consumer_fields("failsafe", self.params.snapshot(), Settings))
 
     # ---- inputs (called by the daemon's I/O tasks) -------------------------------------------
     def on_gnss(self, msg: Any) -> None:
@@ -212,7 +211,7 @@ class VehicleCore:
         """A FEEDBACK frame from the STM32 board."""
         self.feedback.put(fb, fb.t)
 
-    # ---- gcs_vehicle.Vehicle -------------------------------------------------------------------
+    # ---- gcs.vehicle.Vehicle -------------------------------------------------------------------
     @property
     def system_id(self) -> int:
         """MAVLink system id."""
@@ -237,14 +236,22 @@ class VehicleCore:
         now = self.now_s
         sol = self.nav.solution(now)
         reasons = []
-        if not sol.fix_age_s <= float(self._p("FS_GNSS_TMO")):
+        fs = self.settings()
+        if self.params.integrity_problem:
+            reasons.append(self.params.integrity_problem)
+        if not sol.fix_age_s <= fs.gnss_timeout_s:
             reasons.append("no GNSS fix")
-        elif not sol.heading_age_s <= float(self._p("FS_HDG_TMO")):
+        elif not sol.heading_age_s <= fs.heading_timeout_s:
             reasons.append("no heading")
         elif not sol.valid:
             reasons.append(f"navigation {sol.status}")
+        if sol.conflict:
+            reasons.append(f"GNSS conflict: {sol.conflict}")
+        logging_problem = self.logging_problem()
+        if logging_problem:
+            reasons.append(f"logging degraded: {logging_problem}")
         fb = self.feedback
-        if not fb.fresh(now, float(self._p("FS_ACT_TMO"))):
+        if not fb.fresh(now, fs.actuator_timeout_s):
             reasons.append("no actuator link")
         elif fb.value is not None and fb.value.faults & _BLOCKING_FAULTS:
             reasons.append(f"actuator fault {ActuatorFault(fb.value.faults & _BLOCKING_FAULTS)!r}")
@@ -260,7 +267,7 @@ class VehicleCore:
         if self.armed_:
             return True, ""
         reasons = [] if force else self.prearm_failures()
-        if reasons:
+        if reasons:  # the one announcement of the refusal: the link only acks it
             text = "PreArm: " + ", ".join(reasons)
             self._announce(SEV_CRITICAL, text, kind="arm_refused")
             return False, text
@@ -269,11 +276,14 @@ class VehicleCore:
         return True, ""
 
     def request_mode(self, number: int, reason: str = "GCS command") -> tuple[bool, str]:
-        """Switch mode if the new mode's entry checks pass."""
+        """Switch mode if the new mode's entry checks (`Mode.can_enter`) pass; a refusal is
+        announced here, once, whoever asked."""
         try:
             target = self._modes[ModeNumber(number)]
         except (ValueError, KeyError):
-            return False, f"unknown mode {number}"
+            why = f"unknown mode {number}"
+            self._announce(SEV_WARNING, f"Mode change refused: {why}")
+            return False, why
         if target is self.mode:
             return True, ""
         sol = self.nav.solution(self.now_s)
@@ -282,7 +292,8 @@ class VehicleCore:
         if not why and blocking:
             why = f"{', '.join(blocking)} failsafe active"
         if why:
-            self._announce(SEV_WARNING, f"Mode change to {target.name} failed: {why}")
+            self._announce(SEV_WARNING, f"Mode change to {target.name} failed: {why}",
+                           kind="mode_refused")
             return False, why
         self._set_mode(target, reason)
         return True, ""
@@ -351,11 +362,24 @@ class VehicleCore:
         """One T_c step: sample → events → transition → control → publish."""
         self.now_s = now_s
         self._apply_params()
+        self._say_integrity(now_s)
         own, target, health = self._sample(now_s)
         events = self.monitor.update(health, self.settings())
         self._transition(events)
         command = self._control(now_s, own, target)
         return self._publish(now_s, command, own, target, health)
+
+    def _say_integrity(self, now_s: float) -> None:
+        """Announce a corrupt params file at start, to each newly heard GCS, and every 30 s."""
+        problem = self.params.integrity_problem
+        if not problem or self.armed_:
+            return
+        heard = self.gcs_heartbeat.count > 0 and self._integrity_said_gcs == 0
+        if heard or now_s - self._integrity_said_t >= PREARM_REPEAT_S:
+            self._integrity_said_t = now_s
+            self._integrity_said_gcs = self.gcs_heartbeat.count
+            self._announce(SEV_CRITICAL, f"PreArm: {problem}", kind="params_corrupt",
+                           problem=problem)
 
     def _sample(self, now_s: float) -> tuple[OwnShip | None, TargetTrack | None, Health]:
         """Read every input with its age."""
@@ -366,8 +390,6 @@ class VehicleCore:
         fault = False
         if fb is not None:
             fault = bool(fb.faults & _BLOCKING_FAULTS) or self._feedback_disagrees(fb, now_s)
-        ctrl_failures = getattr(self.controller, "_mem", None)
-        failures = ctrl_failures.failures if ctrl_failures is not None else 0
         for name, heard in (("gnss", math.isfinite(sol.fix_age_s)),
                             ("heading", math.isfinite(sol.heading_age_s)),
                             ("target", math.isfinite(self.tracker.age_s(now_s))),
@@ -381,12 +403,13 @@ class VehicleCore:
             fix_degraded=sol.degraded or (sol.status != "no-fix"
                                           and sol.quality < FixQuality.RTK_FIXED),
             heading_age_s=sol.heading_age_s,
+            fix_conflict=bool(sol.conflict),
             target_age_s=self.tracker.age_s(now_s),
             actuator_age_s=self.feedback.age_s(now_s),
             actuator_fault=fault,
             gcs_age_s=self.gcs_heartbeat.age_s(now_s),
             gcs_seen=self.gcs_heartbeat.count > 0,
-            controller_failures=failures,
+            controller_failures=self.controller.failures,
             inputs_seen=frozenset(self._seen),
         )
         return own, target, health
@@ -413,6 +436,11 @@ class VehicleCore:
                 SEV_WARNING if ev.raised else SEV_INFO)
             self._announce(sev, ev.message, kind="failsafe", name=ev.name, raised=ev.raised,
                            action=ev.action.value)
+            if (ev.raised and ev.name == "Actuator" and self.armed_
+                    and settings.actuator_disarm):
+                self.armed_ = False  # HOLD and disarm: the board is not answering (FS_ACT_ACT)
+                self._announce(SEV_CRITICAL, "Disarmed: Actuator failsafe", kind="disarmed",
+                               reason="failsafe: Actuator")
         holding = self.monitor.holding(self.mode.number, settings)
         if holding and self.mode.number is not ModeNumber.HOLD:
             if self.mode.number is ModeNumber.FOLLOW:
@@ -457,6 +485,22 @@ class VehicleCore:
         for listener in self.step_listeners:
             listener(report)
         return report
+
+    # ---- read-only views for the daemon and the telemetry ----------------------------------
+    @property
+    def last_setpoint(self) -> Setpoint | None:
+        """The controller's last setpoint used in FOLLOW (None before the first)."""
+        return self._last_setpoint
+
+    @property
+    def sent_n_rps(self) -> float:
+        """The propeller speed last sent to the board (rev/s)."""
+        return self._sent_n
+
+    @property
+    def sent_rudder_rad(self) -> float:
+        """The rudder angle last sent to the board (rad, + starboard)."""
+        return self._sent_d
 
     # ---- setpoints to the board (called at the setpoint rate) ------------------------------
     def setpoint(self, now_s: float) -> ActuatorSetpoint:
@@ -514,15 +558,23 @@ def build_telemetry(core: VehicleCore) -> gv.Telemetry:
     if geo is not None:
         lat, lon, alt = geo
     receivers = []
+    # GPS_RAW_INT's yaw: the vessel's heading while it comes from the antennas themselves.
+    gnss_yaw = own.psi_rad % (2 * math.pi) if own is not None and sol.status in (
+        "dual", "relposned", "hdt") else math.nan
     for name in ("bow", "stern"):
         fix = sol.fix(name)
         if fix is None:
             receivers.append(gv.GnssReceiver())
             continue
+        motion = core.nav.receiver_motion(name, now)
         receivers.append(gv.GnssReceiver(
             fix_type=_fix_type(fix.quality), satellites=fix.num_sats,
             hdop=fix.hdop if fix.hdop is not None else math.nan,
-            lat_deg=fix.lat_deg, lon_deg=fix.lon_deg, alt_m=fix.alt_m))
+            h_acc_m=motion.h_acc_m, v_acc_m=motion.v_acc_m,
+            lat_deg=fix.lat_deg, lon_deg=fix.lon_deg, alt_m=fix.alt_m,
+            speed_mps=motion.sog_mps, course_rad=motion.cog_rad,
+            vel_acc_mps=motion.speed_acc_mps, yaw_rad=gnss_yaw,
+            yaw_acc_rad=motion.heading_std_rad if math.isfinite(gnss_yaw) else math.nan))
     tinfo = gv.TargetInfo()
     tt = core.tracker.track(now)
     tgeo = core.nav.ned_to_geodetic(tt.x_m, tt.y_m) if tt is not None else None
@@ -530,10 +582,10 @@ def build_telemetry(core: VehicleCore) -> gv.Telemetry:
         tlat, tlon, _ = tgeo
         ident = str(core.tracker.target_id or "0")
         tinfo = gv.TargetInfo(valid=True, ident=int(ident) if ident.isdigit() else 0,
-                              name=f"TGT{ident}"[:8], lat_deg=tlat, lon_deg=tlon,
+                              name=f"SHIP{ident}"[:8], lat_deg=tlat, lon_deg=tlon,
                               heading_rad=tt.course_rad % (2 * math.pi), speed_mps=tt.speed_mps,
                               age_s=core.tracker.age_s(now))
-    sp = core._last_setpoint
+    sp = core.last_setpoint
     rng = bearing = math.nan
     if own is not None and tt is not None:
         rng = math.hypot(tt.x_m - own.x_m, tt.y_m - own.y_m)
@@ -557,12 +609,13 @@ def build_telemetry(core: VehicleCore) -> gv.Telemetry:
         desired_heading_rad=sp.desired_heading_rad % (2 * math.pi) if sp else math.nan,
         desired_speed_mps=sp.desired_speed_mps if sp else math.nan,
         solve_ms=sp.solve_ms if sp else math.nan,
-        prop_setpoint_rps=core._sent_n, rudder_setpoint_rad=core._sent_d,
+        prop_setpoint_rps=core.sent_n_rps, rudder_setpoint_rad=core.sent_rudder_rad,
         prop_measured_rps=fb.n_rps if fb else math.nan,
         rudder_measured_rad=fb.rudder_rad if fb else math.nan,
         prop_max_rps=core.n_limit_rps, rudder_max_rad=core.rudder_limit_rad,
         supply_voltage_v=fb.supply_v if fb else math.nan,
         health_gps=gv.SensorHealth(gnss_present, gnss_present, "GNSS" not in fs and
+                                   "GNSS Conflict" not in fs and
                                    health is not None and math.isfinite(health.fix_age_s)),
         health_heading=gv.SensorHealth(gnss_present, gnss_present, "Heading" not in fs and
                                        health is not None and
@@ -572,6 +625,6 @@ def build_telemetry(core: VehicleCore) -> gv.Telemetry:
         health_controller=gv.SensorHealth(True, True, "Controller" not in fs),
         prearm_ok=not core.prearm_failures(),
         failsafe=bool(fs),
-        armed=core.armed_,
+        armed=core.armed,
         custom_mode=int(core.mode.number),
     )

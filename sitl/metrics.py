@@ -50,7 +50,7 @@ _DECIMALS = {
     "range_min_m": 4,
     "rudder_travel_deg": 3,
     "prop_travel_rps": 4,
-    "prop_energy_kj": 2,
+    "prop_energy_kj": 5,
     "tail_range_rms_m": 4,
     "tail_rudder_reversals_per_min": 3,
     "tail_rudder_std_deg": 3,

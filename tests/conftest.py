@@ -7,6 +7,10 @@ from pathlib import Path
 
 from hypothesis import HealthCheck, settings
 
+# Every test speaks MAVLink 2: pymavlink picks its protocol when mavutil is first imported,
+# so this must be set before any test module imports it.
+os.environ.setdefault("MAVLINK20", "1")
+
 settings.register_profile(
     "ci", max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow]
 )

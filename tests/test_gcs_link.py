@@ -2,16 +2,16 @@
 
 from __future__ import annotations
 
+import itertools
 import math
-import struct
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
-from autopilot.gcs_fake import FakeVehicle
-from autopilot.gcs_vehicle import MODE_FOLLOW, MODE_HOLD
+from autopilot.gcs.vehicle import MODE_FOLLOW, MODE_HOLD
 from autopilot.params import ParamStore
+from tests.gcs_fake import FakeVehicle
 from tests.test_gcs_support import GcsClient, LinkThread, free_udp_port, mavlink, read_tlog
 
 
@@ -33,16 +33,18 @@ def gcs(server: LinkThread) -> Iterator[GcsClient]:
 
 
 def _int_param(msg: object) -> int:
-    """A PARAM_VALUE's value decoded bytewise as int32."""
-    return int(struct.unpack("<i", struct.pack("<f", msg.param_value))[0])  # type: ignore[attr-defined]
+    """A PARAM_VALUE's integer value, C-cast as ArduPilot sends it (12 as 12.0)."""
+    value = msg.param_value  # type: ignore[attr-defined]
+    assert value == int(value), value
+    return int(value)
 
 
 def test_heartbeat_identifies_a_surface_boat(gcs: GcsClient) -> None:
-    """The vehicle's heartbeat says boat, generic autopilot, custom mode HOLD, disarmed."""
+    """The heartbeat says boat, ArduPilot (Rover's personality), custom mode HOLD, disarmed."""
     hb = gcs.wait("HEARTBEAT", cond=lambda m: m.get_srcSystem() == 1)
     assert hb.get_srcComponent() == mavlink.MAV_COMP_ID_AUTOPILOT1
     assert hb.type == mavlink.MAV_TYPE_SURFACE_BOAT
-    assert hb.autopilot == mavlink.MAV_AUTOPILOT_GENERIC
+    assert hb.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
     assert hb.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     assert hb.custom_mode == MODE_HOLD
@@ -85,13 +87,18 @@ def test_parameter_set_echoes_the_new_value(server: LinkThread, gcs: GcsClient) 
     assert server.call(lambda: server.params.get("TRK_D1")) == pytest.approx(650.0)
 
 
-def test_integer_parameter_set_travels_bytewise(server: LinkThread, gcs: GcsClient) -> None:
-    """An INT32 parameter set bytewise is applied and echoed bytewise."""
-    value = struct.unpack("<f", struct.pack("<i", 12))[0]
-    gcs.mav.param_set_send(1, 1, b"MPC_NP", value, mavlink.MAV_PARAM_TYPE_INT32)
+def test_integer_parameter_set_is_c_cast_like_ardupilot(
+        server: LinkThread, gcs: GcsClient) -> None:
+    """An INT32 set as 12.0 is applied and echoed as 12.0; a REAL32 11.9999 or 12.7 sets 12."""
+    gcs.mav.param_set_send(1, 1, b"MPC_NP", 12.0, mavlink.MAV_PARAM_TYPE_INT32)
     m = gcs.wait("PARAM_VALUE", cond=lambda m: m.param_id == "MPC_NP")
-    assert _int_param(m) == 12
+    assert m.param_type == mavlink.MAV_PARAM_TYPE_INT32 and m.param_value == 12.0
     assert server.call(lambda: server.params.get("MPC_NP")) == 12
+    for sent, applied in ((13.9999, 14), (12.7, 12)):
+        gcs.mav.param_set_send(1, 1, b"MPC_NP", sent, mavlink.MAV_PARAM_TYPE_REAL32)
+        m = gcs.wait("PARAM_VALUE", cond=lambda m: m.param_id == "MPC_NP")
+        assert m.param_type == mavlink.MAV_PARAM_TYPE_INT32 and m.param_value == applied
+        assert server.call(lambda: server.params.get("MPC_NP")) == applied
 
 
 def test_refused_parameter_set_echoes_the_old_value_and_says_why(
@@ -188,14 +195,14 @@ def test_autopilot_version_follows_its_ack(gcs: GcsClient) -> None:
     assert nxt.capabilities == (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
                                 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
+                                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
 
 
 def test_unknown_commands_are_unsupported_at_once(gcs: GcsClient) -> None:
     """Commands the boat does not implement get MAV_RESULT_UNSUPPORTED, long or int."""
     ack = gcs.command(mavlink.MAV_CMD_NAV_TAKEOFF)
     assert ack.result == mavlink.MAV_RESULT_UNSUPPORTED
-    ack = gcs.command(mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION, 1)
+    ack = gcs.command(mavlink.MAV_CMD_PREFLIGHT_CALIBRATION, 1)
     assert ack.result == mavlink.MAV_RESULT_UNSUPPORTED
     gcs.mav.command_int_send(1, 1, 0, mavlink.MAV_CMD_DO_REPOSITION, 0, 0, 0, 0, 0, 0, 0, 0, 0)
     ack = gcs.wait("COMMAND_ACK", cond=lambda m: m.command == mavlink.MAV_CMD_DO_REPOSITION)
@@ -494,7 +501,7 @@ def test_vehicle_announcements_go_to_every_gcs(server: LinkThread) -> None:
 
 def test_fake_vehicle_satisfies_the_protocol() -> None:
     """FakeVehicle is a Vehicle (runtime-checkable protocol)."""
-    from autopilot.gcs_vehicle import Vehicle
+    from autopilot.gcs.vehicle import Vehicle
 
     assert isinstance(FakeVehicle(), Vehicle)
 
@@ -509,3 +516,36 @@ def test_junk_datagrams_do_not_become_ground_stations(server: LinkThread) -> Non
         with pytest.raises(TimeoutError):
             s.recvfrom(1024)
     assert server.call(lambda: len(server.link.channels)) == 0
+
+
+def test_tlog_has_one_record_per_message_with_three_ground_stations(tmp_path: Path) -> None:
+    """Three stations each get every stream and broadcast; the tlog records each message once."""
+    path = tmp_path / "run.tlog"
+    with LinkThread(tlog_path=path) as s:
+        clients = [GcsClient(s.port, sysid=250 + i) for i in range(3)]
+        for c in clients:
+            c.heartbeat()
+        for c in clients:
+            c.wait("HEARTBEAT", cond=lambda m: m.get_srcSystem() == 1)
+        s.call(lambda: s.link.send_statustext(mavlink.MAV_SEVERITY_INFO, "Three of you"))
+        clients[0].mav.param_set_send(1, 1, b"TRK_D1", 480.0, mavlink.MAV_PARAM_TYPE_REAL32)
+        for c in clients:  # the text and the new value are broadcast to all three
+            assert c.wait("STATUSTEXT", cond=lambda m: m.text == "Three of you")
+            assert c.wait("PARAM_VALUE", cond=lambda m: m.param_id == "TRK_D1").param_value \
+                == pytest.approx(480.0)
+        for c in clients:
+            c.drain(1.0)
+        received = [c.mav.total_packets_received for c in clients]
+        for c in clients:
+            c.close()
+    records = read_tlog(path)
+    mine = [m for m in records if m.get_srcSystem() == 1]
+    assert sum(m.get_type() == "STATUSTEXT" and m.text == "Three of you" for m in mine) == 1
+    assert sum(m.get_type() == "PARAM_VALUE" and m.param_id == "TRK_D1" for m in mine) == 1
+    assert sum(m.get_type() == "PARAM_SET" for m in records) == 1  # the one received
+    # Every station received about as much as the log holds, not a third of it.
+    assert min(received) > 30
+    assert max(received) - 5 <= len(mine) <= max(received) + 40, (len(mine), received)
+    beats = [m._timestamp for m in mine if m.get_type() == "HEARTBEAT"]
+    assert len(beats) >= 3 and min(b - a for a, b in itertools.pairwise(beats)) > 0.5, beats
+    assert sum(m.get_type() == "HEARTBEAT" and m.get_srcSystem() >= 250 for m in records) == 3

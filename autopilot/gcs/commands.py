@@ -18,15 +18,19 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 import structlog
-from pymavlink.dialects.v20 import development as mavlink
 
-from autopilot.gcs_transport import Channel, Message
-from autopilot.gcs_vehicle import Vehicle
+from autopilot.gcs import dialect as mavlink
+from autopilot.gcs.transport import Channel, Message
+from autopilot.gcs.vehicle import Vehicle
 from autopilot.params import ParamStore
 
 log = structlog.get_logger(__name__)
 
-ARM_FORCE_MAGIC = 21196
+ARM_FORCE_MAGIC = 2989
+"""MAV_CMD_COMPONENT_ARM_DISARM param2 that arms past the checks: ArduPilot's
+magic_force_arm_value (GCS_MAVLink/GCS.h), what QGC's Vehicle::forceArm sends."""
+DISARM_FORCE_MAGIC = 21196
+"""ArduPilot's magic_force_disarm_value; the MAVLink spec's force value for both directions."""
 RESULT_NAMES = {
     mavlink.MAV_RESULT_ACCEPTED: "ACCEPTED", mavlink.MAV_RESULT_DENIED: "DENIED",
     mavlink.MAV_RESULT_UNSUPPORTED: "UNSUPPORTED", mavlink.MAV_RESULT_FAILED: "FAILED",
@@ -122,6 +126,8 @@ class CommandHandler:
             mavlink.MAV_CMD_GET_MESSAGE_INTERVAL: self._get_message_interval,
             mavlink.MAV_CMD_REQUEST_MESSAGE: self._request_message,
             mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._request_capabilities,
+            mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION: self._request_protocol_version,
+            mavlink.MAV_CMD_GET_HOME_POSITION: self._get_home_position,
         }
 
     @property
@@ -144,18 +150,16 @@ class CommandHandler:
     # --- arming and modes ------------------------------------------------------------
 
     def _arm_disarm(self, channel: Channel, cmd: Command) -> Outcome:
-        """MAV_CMD_COMPONENT_ARM_DISARM: param1 1 arm / 0 disarm, param2 21196 force."""
+        """MAV_CMD_COMPONENT_ARM_DISARM: param1 1 arm / 0 disarm, param2 2989 or 21196 force."""
         p1 = cmd.params[0]
         if p1 not in (0.0, 1.0):
             return Outcome(mavlink.MAV_RESULT_DENIED, f"Arm: param1 must be 0 or 1, got {p1:g}")
         arm = p1 == 1.0
-        force = int(cmd.params[1]) == ARM_FORCE_MAGIC if math.isfinite(cmd.params[1]) else False
-        ok, reason = self.ctx.vehicle.request_arm(arm, force)
+        force = cmd.params[1] in (float(ARM_FORCE_MAGIC), float(DISARM_FORCE_MAGIC))
+        ok, _reason = self.ctx.vehicle.request_arm(arm, force)
         if ok:
             return Outcome(mavlink.MAV_RESULT_ACCEPTED, takes_control=True)
-        prefix = "PreArm: " if arm else "Disarm: "
-        text = reason if reason.startswith(("PreArm", "Arm", "Disarm")) else prefix + reason
-        return Outcome(mavlink.MAV_RESULT_FAILED, text, mavlink.MAV_SEVERITY_CRITICAL)
+        return Outcome(mavlink.MAV_RESULT_FAILED)  # the vehicle announced why (Vehicle protocol)
 
     def change_mode(self, base_mode: float, custom_mode: float) -> Outcome:
         """Shared by MAV_CMD_DO_SET_MODE and the SET_MODE message."""
@@ -168,10 +172,10 @@ class CommandHandler:
         if number is None or name is None:
             return Outcome(mavlink.MAV_RESULT_DENIED,
                            f"Mode change refused: unknown mode {custom_mode:g}")
-        ok, reason = self.ctx.vehicle.request_mode(number)
+        ok, _reason = self.ctx.vehicle.request_mode(number)
         if ok:
             return Outcome(mavlink.MAV_RESULT_ACCEPTED, takes_control=True)
-        return Outcome(mavlink.MAV_RESULT_FAILED, f"Mode change to {name} failed: {reason}")
+        return Outcome(mavlink.MAV_RESULT_FAILED)  # the vehicle announced why (Vehicle protocol)
 
     def _do_set_mode(self, channel: Channel, cmd: Command) -> Outcome:
         """MAV_CMD_DO_SET_MODE: param1 base mode (custom flag), param2 custom mode."""
@@ -241,6 +245,23 @@ class CommandHandler:
     def _request_capabilities(self, channel: Channel, cmd: Command) -> Outcome:
         """MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES (deprecated; MAVSDK 1 uses it)."""
         msgs = self.ctx.request_message(channel, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, ())
+        return Outcome(mavlink.MAV_RESULT_ACCEPTED, follow_up=msgs or [])
+
+
+    def _get_home_position(self, channel: Channel, cmd: Command) -> Outcome:
+        """MAV_CMD_GET_HOME_POSITION: ACCEPTED and HOME_POSITION; FAILED before home is set.
+
+        ArduPilot answers FAILED while it has no home (GCS_Common.cpp); MAVProxy asks every
+        few seconds until it has one.
+        """
+        msgs = self.ctx.request_message(channel, mavlink.MAVLINK_MSG_ID_HOME_POSITION, ())
+        if not msgs:
+            return Outcome(mavlink.MAV_RESULT_FAILED)
+        return Outcome(mavlink.MAV_RESULT_ACCEPTED, follow_up=msgs)
+
+    def _request_protocol_version(self, channel: Channel, cmd: Command) -> Outcome:
+        """MAV_CMD_REQUEST_PROTOCOL_VERSION (deprecated for REQUEST_MESSAGE 300)."""
+        msgs = self.ctx.request_message(channel, mavlink.MAVLINK_MSG_ID_PROTOCOL_VERSION, ())
         return Outcome(mavlink.MAV_RESULT_ACCEPTED, follow_up=msgs or [])
 
 

@@ -7,22 +7,32 @@ buffer), its own stream rates and its own send path. A `udpin` endpoint learns a
 sending address; `tcpin` makes one per connection; the others have one.
 
 Every channel shares the vehicle's `Signing` state (one replay table for all links) and the
-telemetry log. Sending never blocks: a stream transport whose buffer is full drops telemetry
-rather than queueing it (`Channel.congested`).
+telemetry log. A message sent to several channels is logged once, as the first channel that
+sends it packs it (`send(msg, log=False)` on the others). Sending never blocks: a stream
+transport whose buffer is full drops telemetry rather than queueing it (`Channel.congested`).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import socket
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal, TypeAlias
 
 import structlog
 
-from autopilot.signing import Signing, SigningMAVLink
-from autopilot.tlog import TlogWriter
+from autopilot.gcs.signing import Signing, SigningMAVLink
+from autopilot.gcs.tlog import TlogWriter
+from drivers.errors import BadUrlError
+from drivers.transport import (
+    AsyncioByteStream,
+    ByteStream,
+    ReconnectingLink,
+    open_stream,
+    parse_url,
+)
 
 log = structlog.get_logger(__name__)
 
@@ -36,13 +46,51 @@ _ALIASES: dict[str, EndpointKind] = {
     "udpin": "udpin", "udp": "udpin", "udpout": "udpout", "tcpin": "tcpin", "tcp": "tcp",
     "serial": "serial",
 }
-RECONNECT_S = 2.0
+RADIO_BAUD = 57600
+"""A serial ground-station link without a baud rate: a SiK telemetry radio's default."""
 STREAM_BUFFER_LIMIT = 32 * 1024
 """Bytes queued on a TCP/serial transport above which telemetry is dropped."""
+UNTRUSTED_RATE_HZ, UNTRUSTED_BURST = 100.0, 200.0
+"""Datagrams a second (and burst) a UDP peer not yet trusted may have parsed."""
+TRUSTED_RATE_HZ, TRUSTED_BURST = 2000.0, 4000.0
+"""The same for a trusted peer: a signed one, or (signing off) the active ground station."""
+NEW_PEER_RATE_HZ, NEW_PEER_BURST = 5.0, 10.0
+"""New UDP peers admitted a second (and burst); the others' datagrams are dropped unread."""
+CHURN_LOG_S = 5.0
+"""Evicted and refused peers are logged as one summary line at most this often."""
+UDP_RCVBUF_BYTES = 1 << 20
+"""Receive buffer asked for a listening UDP socket, so a burst waits instead of being lost."""
+
+
+class TokenBucket:
+    """`rate` events a second with bursts of `burst`: `take(now)` is True if one may pass."""
+
+    __slots__ = ("burst", "rate", "t", "tokens")
+
+    def __init__(self, rate: float, burst: float) -> None:
+        self.rate, self.burst = rate, burst
+        self.tokens = burst
+        self.t: float | None = None
+
+    def take(self, now: float) -> bool:
+        """Spend one token if there is one."""
+        if self.t is not None:
+            self.tokens = min(self.burst, self.tokens + (now - self.t) * self.rate)
+        self.t = now
+        if self.tokens < 1.0:
+            return False
+        self.tokens -= 1.0
+        return True
 
 
 class EndpointError(ValueError):
     """An endpoint string that cannot be used; the message quotes it and the rule."""
+
+
+def _explicit_baud(text: str) -> bool:
+    """True if a serial endpoint string names its baud rate (`:N` or `?baud=N`)."""
+    rest = text.strip().removeprefix("serial:")
+    return "?baud=" in rest or rest.rpartition(":")[2].isdigit()
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,33 +105,33 @@ class LinkEndpoint:
 
     @classmethod
     def parse(cls, text: str) -> LinkEndpoint:
-        """Parse `udpin:H:P`, `udpout:H:P`, `tcpin:H:P`, `tcp:H:P` or `serial:DEV[:BAUD]`."""
-        head, sep, rest = text.strip().partition(":")
-        kind = _ALIASES.get(head.lower())
-        if not sep or kind is None:
-            raise EndpointError(
-                f"endpoint {text!r}: expected udpin:, udpout:, tcpin:, tcp: or serial:")
+        """Parse a ground-station endpoint with the devices' URL grammar (drivers.transport).
+
+        `udpin:H:P` (or `udp:`), `udpout:H:P`, `tcpin:H:P`, `tcp:H:P`, `serial:DEV[:BAUD]`
+        (or `?baud=N`); `[v6]:P` hosts; an empty listening host binds all. One difference:
+        a serial link without a baud rate is a telemetry radio, so 57600 (SiK's default)
+        rather than the devices' 115200.
+        """
+        try:
+            url = parse_url(text)
+        except BadUrlError as exc:
+            raise EndpointError("endpoint " + str(exc).removeprefix("bad transport URL ")) \
+                from None
+        kind = _ALIASES.get(url.scheme)
+        if kind is None:
+            raise EndpointError(f"endpoint {text!r}: {url.scheme}: is for devices; a ground "
+                                "station needs udpin:, udpout:, tcpin:, tcp: or serial:")
         if kind == "serial":
-            device, _, baud = rest.rpartition(":") if rest.count(":") else (rest, "", "")
-            if not device:
-                device, baud = rest, ""
-            if not device:
-                raise EndpointError(f"endpoint {text!r}: serial needs a device path")
-            if baud and not baud.isdigit():
-                raise EndpointError(f"endpoint {text!r}: baud rate must be an integer")
-            return cls(kind, device=device, baud=int(baud) if baud else 57600)
-        host, _, port = rest.rpartition(":")
-        if not host or not port.isdigit() or not 0 <= int(port) <= 65535:
-            raise EndpointError(f"endpoint {text!r}: expected {head}:HOST:PORT (port 0..65535)")
-        if kind in ("udpout", "tcp") and int(port) == 0:
-            raise EndpointError(f"endpoint {text!r}: a peer's port cannot be 0")
-        return cls(kind, host=host, port=int(port))
+            baud = url.baud if _explicit_baud(text) else RADIO_BAUD
+            return cls(kind, device=url.path, baud=baud)
+        return cls(kind, host=url.host, port=url.port)
 
     def __str__(self) -> str:
         """The endpoint in the string form `parse` reads."""
         if self.kind == "serial":
             return f"serial:{self.device}:{self.baud}"
-        return f"{self.kind}:{self.host}:{self.port}"
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        return f"{self.kind}:{host}:{self.port}"
 
 
 class _Sink:
@@ -132,10 +180,29 @@ class Channel:
         """msg id -> Hz set by SET_MESSAGE_INTERVAL on this channel (0 = off)."""
         self.next_due: dict[int, float] = {}
         self.interval_used: dict[int, float] = {}
+        self._log_this = True
+        self.trusted = False
+        """Signed traffic seen (or, signing off, the active ground station): served first."""
+        self.budget = TokenBucket(UNTRUSTED_RATE_HZ, UNTRUSTED_BURST)
+        self.over_budget = 0
+        """Datagrams dropped unread because this peer exceeded its budget."""
 
     def __repr__(self) -> str:
         """The channel's name."""
         return f"Channel({self.name})"
+
+    def trust(self) -> None:
+        """Mark the peer trusted: its larger budget, and never evicted for a newcomer."""
+        if not self.trusted:
+            self.trusted = True
+            self.budget.rate, self.budget.burst = TRUSTED_RATE_HZ, TRUSTED_BURST
+
+    def admit(self, now: float) -> bool:
+        """Whether the next datagram may be parsed (the per-source budget, before any work)."""
+        if self.budget.take(now):
+            return True
+        self.over_budget += 1
+        return False
 
     def feed(self, data: bytes, now: float) -> None:
         """Parse received bytes and hand each decoded message to the link."""
@@ -147,30 +214,39 @@ class Channel:
                 continue
             self.rx_packets += 1
             if self._tlog is not None:
-                self._tlog.write(bytes(msg.get_msgbuf()))
+                self._tlog.write(bytes(msg.get_msgbuf()), inbound=True)
             self._on_message(self, msg)
 
-    def send(self, msg: Message) -> None:
-        """Pack (and sign) a message with this channel's sequence number and send it."""
-        if self.closed:
-            return
-        self.mav.send(msg)
-        self.tx_packets += 1
+    def send(self, msg: Message, log: bool = True) -> bool:
+        """Pack (and sign) a message with this channel's sequence number and send it.
 
-    def send_telemetry(self, msg: Message) -> None:
+        `log` False: the same message has already gone into the telemetry log from another
+        channel. True if it was sent (and, with `log`, logged).
+        """
+        if self.closed:
+            return False
+        self._log_this = log
+        try:
+            self.mav.send(msg)
+        finally:
+            self._log_this = True
+        self.tx_packets += 1
+        return True
+
+    def send_telemetry(self, msg: Message, log: bool = True) -> bool:
         """Send a stream message unless the transport is backed up (then count a drop)."""
         if self.congested():
             self.tx_dropped += 1
-            return
-        self.send(msg)
+            return False
+        return self.send(msg, log)
 
     def congested(self) -> bool:
         """True when the transport's send buffer is above its limit."""
         return self._congested() if self._congested is not None else False
 
     def write_packet(self, packet: bytes) -> None:
-        """Write one packed packet to the transport and the telemetry log."""
-        if self._tlog is not None:
+        """Write one packed packet to the transport and (unless logged already) the tlog."""
+        if self._tlog is not None and self._log_this:
             self._tlog.write(packet)
         try:
             self._write(packet)
@@ -292,27 +368,63 @@ class UdpListenEndpoint(_DatagramEndpoint):
         super().__init__(spec, host)
         self.max_peers = max_peers
         self._peers: dict[tuple[str, int], Channel] = {}
+        self._new_peers = TokenBucket(NEW_PEER_RATE_HZ, NEW_PEER_BURST)
+        self.churn = {"evicted": 0, "refused": 0, "over_budget": 0}
+        """Peers evicted for newcomers, datagrams of peers refused, of peers over budget."""
+        self._churn_logged = dict(self.churn)
+        self._churn_log_s = -float("inf")
 
     async def open(self) -> None:
-        """Bind the socket."""
-        await self._create(local_addr=(self.spec.host, self.spec.port))
+        """Bind the socket (with a large receive buffer)."""
+        transport = await self._create(local_addr=(self.spec.host, self.spec.port))
+        sock = transport.get_extra_info("socket")
+        if sock is not None:
+            with contextlib.suppress(OSError):
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF_BYTES)
 
     def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
+        """Budget first (a dict lookup and a token), then parsing: a flood costs little."""
         peer = (addr[0], addr[1])
+        now = self.host.now()
         ch = self._peers.get(peer)
         if ch is not None:
-            ch.feed(data, self.host.now())
+            if ch.admit(now):
+                ch.feed(data, now)
+            else:
+                self.churn["over_budget"] += 1
+                self._log_churn(now)
+            return
+        if not self._new_peers.take(now):
+            self.churn["refused"] += 1
+            self._log_churn(now)
             return
         if len(self._peers) >= self.max_peers:
-            oldest = min(self._peers.values(), key=lambda c: c.last_rx_s)
-            self._forget(oldest)
+            untrusted = [c for c in self._peers.values() if not c.trusted]
+            if not untrusted:  # every place is a trusted station's: the newcomer waits
+                self.churn["refused"] += 1
+                self._log_churn(now)
+                return
+            self._forget(min(untrusted, key=lambda c: c.last_rx_s), quiet=True)
+            self.churn["evicted"] += 1
         ch = self._add(f"{self.spec}<-{peer[0]}:{peer[1]}", self._sender(peer))
         self._peers[peer] = ch
-        ch.feed(data, self.host.now())
+        ch.budget.take(now)
+        ch.feed(data, now)
         if ch.rx_packets == 0 and ch.mav.buf_len() == 0:
             self._forget(ch, quiet=True)  # not MAVLink: do not stream to it
             return
-        log.info("gcs_peer_new", channel=ch.name)
+        if self.churn["evicted"] == self._churn_logged["evicted"]:
+            log.info("gcs_peer_new", channel=ch.name)
+        self._log_churn(now)
+
+    def _log_churn(self, now: float) -> None:
+        """One line for what was evicted, refused and over budget since the last one."""
+        if now - self._churn_log_s < CHURN_LOG_S or self.churn == self._churn_logged:
+            return
+        delta = {k: v - self._churn_logged[k] for k, v in self.churn.items()}
+        self._churn_logged = dict(self.churn)
+        self._churn_log_s = now
+        log.warning("gcs_peer_churn", endpoint=str(self.spec), peers=len(self._peers), **delta)
 
     def _sender(self, peer: tuple[str, int]) -> Callable[[bytes], None]:
         transport = self._transport
@@ -442,40 +554,47 @@ class TcpListenEndpoint(_StreamEndpoint):
         super().close()
 
 
-class _ReconnectingEndpoint(_StreamEndpoint):
-    """A single outgoing byte stream, reopened every RECONNECT_S after it fails."""
+class ReconnectingEndpoint(Endpoint):
+    """`tcp:HOST:PORT` or `serial:DEVICE:BAUD`: one outgoing byte stream, kept open.
 
-    async def _connect(self) -> tuple[asyncio.StreamReader, asyncio.StreamWriter]:
-        raise NotImplementedError
+    The stream and its reconnect policy are the devices' (drivers.transport: `open_stream`
+    and `ReconnectingLink`, back-off 0.5 s doubling to 5 s, reset once data flowed); each
+    connection is one channel, dropped when the stream goes down.
+    """
+
+    def __init__(self, spec: LinkEndpoint, host: ChannelHost) -> None:
+        super().__init__(spec, host)
+        self._stream: AsyncioByteStream | None = None
+        self._channel: Channel | None = None
+        self.link = ReconnectingLink(self._open, self._on_data, name=str(spec),
+                                     on_state=self._on_state)
+
+    async def _open(self) -> ByteStream:
+        stream = await open_stream(str(self.spec))
+        if isinstance(stream, AsyncioByteStream):
+            self._stream = stream
+        return stream
+
+    def _on_state(self, up: bool) -> None:
+        if up and self._stream is not None:
+            stream = self._stream
+            self._channel = self._add(str(self.spec), stream.write_nowait,
+                                      lambda: stream.buffered_bytes > STREAM_BUFFER_LIMIT)
+            log.info("gcs_stream_open", channel=str(self.spec))
+        elif not up:
+            if self._channel is not None:
+                self._drop(self._channel)
+                log.info("gcs_stream_closed", channel=str(self.spec),
+                         error=self.link.last_error)
+            self._channel, self._stream = None, None
+
+    def _on_data(self, data: bytes, t: float) -> None:
+        if self._channel is not None:
+            self._channel.feed(data, t)
 
     async def serve(self) -> None:
-        """Connect, pump until the stream ends, wait, repeat."""
-        while True:
-            try:
-                reader, writer = await self._connect()
-            except (OSError, ValueError) as exc:
-                log.info("gcs_connect_failed", endpoint=str(self.spec), error=str(exc))
-            else:
-                await self._pump(str(self.spec), reader, writer)
-            await asyncio.sleep(RECONNECT_S)
-
-
-class TcpClientEndpoint(_ReconnectingEndpoint):
-    """`tcp:HOST:PORT`: connect out to a ground station (or a MAVLink router)."""
-
-    async def _connect(self) -> tuple[asyncio.StreamReader, asyncio.StreamWriter]:
-        return await asyncio.open_connection(self.spec.host, self.spec.port)
-
-
-class SerialEndpoint(_ReconnectingEndpoint):
-    """`serial:DEVICE:BAUD`: a telemetry radio on a serial port."""
-
-    async def _connect(self) -> tuple[asyncio.StreamReader, asyncio.StreamWriter]:
-        import serial_asyncio_fast  # imported here: only serial links need it
-
-        reader, writer = await serial_asyncio_fast.open_serial_connection(
-            url=self.spec.device, baudrate=self.spec.baud)
-        return reader, writer
+        """Connect, pump, reconnect after the back-off, until cancelled."""
+        await self.link.run()
 
 
 def make_endpoint(spec: LinkEndpoint, host: ChannelHost, max_udp_peers: int = 8) -> Endpoint:
@@ -486,6 +605,4 @@ def make_endpoint(spec: LinkEndpoint, host: ChannelHost, max_udp_peers: int = 8)
         return UdpOutEndpoint(spec, host)
     if spec.kind == "tcpin":
         return TcpListenEndpoint(spec, host)
-    if spec.kind == "tcp":
-        return TcpClientEndpoint(spec, host)
-    return SerialEndpoint(spec, host)
+    return ReconnectingEndpoint(spec, host)

@@ -61,8 +61,12 @@ class GnssReceiver:
     """Speed over ground."""
     course_rad: float = NAN
     """Course over ground, clockwise from true north."""
+    vel_acc_mps: float = NAN
+    """Speed uncertainty."""
     yaw_rad: float = NAN
-    """Heading from a moving-baseline (dual-antenna) solution, if this receiver makes one."""
+    """The vessel's heading from the dual-antenna (moving-baseline) solution, if there is one."""
+    yaw_acc_rad: float = NAN
+    """Uncertainty of `yaw_rad`."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -192,11 +196,13 @@ class Vehicle(Protocol):
         ...
 
     def request_arm(self, arm: bool, force: bool) -> Result:
-        """Arm or disarm; `force` skips the pre-arm checks (MAVLink magic 21196)."""
+        """Arm or disarm; `force` skips the pre-arm checks (param2 2989 or 21196).
+
+        A refusal is announced by the vehicle ("PreArm: ..."), once; the link only acks it."""
         ...
 
     def request_mode(self, number: int) -> Result:
-        """Switch to mode `number`."""
+        """Switch to mode `number`; a refusal is announced by the vehicle, once."""
         ...
 
     def set_follow_sysid(self, sysid: int) -> Result:

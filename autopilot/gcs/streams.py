@@ -12,10 +12,11 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from pymavlink.dialects.v20 import development as mavlink
-
-from autopilot.gcs_transport import Message
-from autopilot.gcs_vehicle import GnssReceiver, SensorHealth, Telemetry, Vehicle
+from autopilot import version_triple
+from autopilot.gcs import dialect as mavlink
+from autopilot.gcs.dialect_gen import DEFINITIONS_COMMIT
+from autopilot.gcs.transport import Message
+from autopilot.gcs.vehicle import GnssReceiver, SensorHealth, Telemetry, Vehicle
 from autopilot.params import ParamStore
 
 MAX_RATE_HZ = 50.0
@@ -31,6 +32,8 @@ class Snapshot:
     custom_mode: int
     time_boot_ms: int
     time_usec: int
+    home: tuple[float, float, float] | None = None
+    """(lat, lon, alt) of home once it is set (HOME_POSITION), else None."""
 
 
 Builder = Callable[[Snapshot], list[Message]]
@@ -136,7 +139,7 @@ def sensor_bits(t: Telemetry) -> tuple[int, int, int]:
 
 
 def heartbeat(s: Snapshot) -> list[Message]:
-    """HEARTBEAT: a boat, generic autopilot, custom mode, armed bit, state."""
+    """HEARTBEAT: a boat, ArduPilot's autopilot id (Rover's personality), mode, armed, state."""
     base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     if s.armed:
         base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
@@ -147,7 +150,7 @@ def heartbeat(s: Snapshot) -> list[Message]:
     else:
         state = mavlink.MAV_STATE_STANDBY
     return [mavlink.MAVLink_heartbeat_message(
-        type=mavlink.MAV_TYPE_SURFACE_BOAT, autopilot=mavlink.MAV_AUTOPILOT_GENERIC,
+        type=mavlink.MAV_TYPE_SURFACE_BOAT, autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
         base_mode=base, custom_mode=s.custom_mode, system_status=state, mavlink_version=3)]
 
 
@@ -171,6 +174,9 @@ def _gps_fields(g: GnssReceiver) -> dict[str, int]:
         "vel": _u16(g.speed_mps, 100.0), "cog": _cdeg360(g.course_rad),
         "satellites_visible": _clamp_int(g.satellites, 0, 255),
         "h_acc": _u32_mm(g.h_acc_m), "v_acc": _u32_mm(g.v_acc_m),
+        "vel_acc": _u32_mm(g.vel_acc_mps),
+        "hdg_acc": 0 if not math.isfinite(g.yaw_acc_rad) else _clamp_int(
+            math.degrees(g.yaw_acc_rad) * 1e5, 0, 2**32 - 1),
         # GPS yaw: 0 = not available, 36000 = north.
         "yaw": 0 if not math.isfinite(g.yaw_rad) else (_cdeg360(g.yaw_rad) or 36000),
     }
@@ -279,11 +285,12 @@ def named_value_floats(s: Snapshot) -> list[Message]:
 
 
 def adsb_vehicle(s: Snapshot) -> list[Message]:
-    """ADSB_VEHICLE: the target on the ground station's map (nothing while it is invalid)."""
+    """ADSB_VEHICLE: the target on the map as a surface vehicle (nothing while it is invalid)."""
     tgt = s.telemetry.target
     if not (tgt.valid and math.isfinite(tgt.lat_deg) and math.isfinite(tgt.lon_deg)):
         return []
-    flags = mavlink.ADSB_FLAGS_VALID_COORDS | mavlink.ADSB_FLAGS_VALID_ALTITUDE
+    # No VALID_ALTITUDE: a ship has no altitude to report.
+    flags = mavlink.ADSB_FLAGS_VALID_COORDS
     if math.isfinite(tgt.heading_rad):
         flags |= mavlink.ADSB_FLAGS_VALID_HEADING
     if math.isfinite(tgt.speed_mps):
@@ -321,6 +328,13 @@ def ais_vessel(s: Snapshot) -> list[Message]:
         tslc=_clamp_int(_finite(tgt.age_s), 0, 65535), flags=flags)]
 
 
+def home_position_stream(s: Snapshot) -> list[Message]:
+    """HOME_POSITION once home is set (nothing before)."""
+    if s.home is None:
+        return []
+    return [home_position(*s.home, s.time_usec)]
+
+
 def current_mode(s: Snapshot) -> list[Message]:
     """CURRENT_MODE (standard-modes protocol): our modes are all non-standard."""
     return [mavlink.MAVLink_current_mode_message(
@@ -329,6 +343,8 @@ def current_mode(s: Snapshot) -> list[Message]:
 
 
 HEARTBEAT_HZ = 1.0
+HOME_POSITION_HZ = 0.2
+"""HOME_POSITION's fixed default rate (SET_MESSAGE_INTERVAL changes it); also sent on change."""
 
 STREAMS: tuple[Stream, ...] = (
     Stream(mavlink.MAVLINK_MSG_ID_HEARTBEAT, None, HEARTBEAT_HZ, heartbeat),
@@ -346,6 +362,7 @@ STREAMS: tuple[Stream, ...] = (
     Stream(mavlink.MAVLINK_MSG_ID_ADSB_VEHICLE, "SR_ADSB", 0.0, adsb_vehicle),
     Stream(mavlink.MAVLINK_MSG_ID_AIS_VESSEL, "SR_AIS", 0.0, ais_vessel),
     Stream(mavlink.MAVLINK_MSG_ID_CURRENT_MODE, "SR_CURR_MODE", 0.0, current_mode),
+    Stream(mavlink.MAVLINK_MSG_ID_HOME_POSITION, None, HOME_POSITION_HZ, home_position_stream),
 )
 STREAM_BY_ID: dict[int, Stream] = {s.msg_id: s for s in STREAMS}
 
@@ -357,9 +374,9 @@ STREAM_BY_ID: dict[int, Stream] = {s.msg_id: s for s in STREAMS}
 class VersionInfo:
     """What AUTOPILOT_VERSION reports about this software and board."""
 
-    major: int = 0
-    minor: int = 1
-    patch: int = 0
+    major: int = version_triple()[0]
+    minor: int = version_triple()[1]
+    patch: int = version_triple()[2]
     vendor_id: int = 0
     product_id: int = 0
     uid: int = 0
@@ -370,11 +387,15 @@ class VersionInfo:
 CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
+                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
+"""ArduPilot's bits that this link implements: integers are C-cast like ArduPilot's (QGC's
+APM plugin converts them, MAVProxy and MAVSDK assume them for ArduPilot). ArduPilot's others
+(FTP, MISSION_FENCE, MISSION_RALLY, SET_POSITION_TARGET_*, COMPASS_CALIBRATION, ...) are not
+claimed, since none of them is implemented here."""
 
 
 def autopilot_version(info: VersionInfo) -> Message:
-    """AUTOPILOT_VERSION: capabilities MAVLINK2 | MISSION_INT | COMMAND_INT | BYTEWISE."""
+    """AUTOPILOT_VERSION: capabilities MAVLINK2 | MISSION_INT | COMMAND_INT | C_CAST."""
     sw = ((info.major & 0xFF) << 24 | (info.minor & 0xFF) << 16 | (info.patch & 0xFF) << 8
           | mavlink.FIRMWARE_VERSION_TYPE_DEV)
     custom = list(info.git_hash[:8].ljust(8, b"\0"))
@@ -383,6 +404,18 @@ def autopilot_version(info: VersionInfo) -> Message:
         os_sw_version=0, board_version=0, flight_custom_version=custom,
         middleware_custom_version=[0] * 8, os_custom_version=[0] * 8,
         vendor_id=info.vendor_id, product_id=info.product_id, uid=info.uid)
+
+
+def protocol_version() -> Message:
+    """PROTOCOL_VERSION: MAVLink 2 (200), 1 still understood (100), the definitions' git hash.
+
+    QGroundControl asks for it at connect (InitialConnectStateMachine::_stateRequestProtocolVersion)
+    and falls back to MAVLink 1 for the vehicle when it never comes; MAVLink 1 cannot be signed.
+    """
+    return mavlink.MAVLink_protocol_version_message(
+        version=200, min_version=100, max_version=200,
+        spec_version_hash=list(bytes.fromhex(DEFINITIONS_COMMIT)[:8]),
+        library_version_hash=[0] * 8)
 
 
 def available_modes(modes: Sequence[tuple[int, str]], index: int) -> list[Message]:
@@ -408,12 +441,14 @@ def home_position(lat_deg: float, lon_deg: float, alt_m: float, time_usec: int) 
         time_usec=time_usec)
 
 
-def snapshot(vehicle: Vehicle, now_s: float, boot_s: float) -> Snapshot:
+def snapshot(vehicle: Vehicle, now_s: float, boot_s: float,
+             home: tuple[float, float, float] | None = None) -> Snapshot:
     """Sample the vehicle once for this tick's messages."""
     since_boot = max(0.0, now_s - boot_s)
     return Snapshot(telemetry=vehicle.telemetry(), armed=bool(vehicle.armed),
                     custom_mode=int(vehicle.custom_mode),
-                    time_boot_ms=int(since_boot * 1000.0), time_usec=int(since_boot * 1e6))
+                    time_boot_ms=int(since_boot * 1000.0), time_usec=int(since_boot * 1e6),
+                    home=home)
 
 
 # --- scheduling ------------------------------------------------------------------------
@@ -437,6 +472,12 @@ def interval_to_hz(interval_us: float) -> float | None:
     return min(MAX_RATE_HZ, 1e6 / interval_us)
 
 
+def _next_grid(now: float, interval: float, inclusive: bool) -> float:
+    """The first multiple of `interval` at or after (inclusive) or after `now`."""
+    k = math.ceil(now / interval - 1e-9) if inclusive else math.floor(now / interval + 1e-9) + 1
+    return k * interval
+
+
 def due_streams(next_due: dict[int, float], interval_used: dict[int, float],
                 overrides: dict[int, float], params: ParamStore, now: float) -> list[Stream]:
     """The streams a channel must send now; advances their next-due times."""
@@ -450,13 +491,16 @@ def due_streams(next_due: dict[int, float], interval_used: dict[int, float],
         interval = 1.0 / min(hz, MAX_RATE_HZ)
         due = next_due.get(stream.msg_id)
         if due is None or interval_used.get(stream.msg_id) != interval:
-            # New or re-rated stream: start now unless it was due sooner anyway.
-            due = now if due is None else min(due, now + interval)
+            # New or re-rated stream: from the next point of the rate's common time grid
+            # (multiples of the interval), so every channel at this rate is due in the same
+            # tick and gets the same message, logged once.
+            grid = _next_grid(now, interval, inclusive=True)
+            due = grid if due is None else min(due, grid)
             interval_used[stream.msg_id] = interval
         if now + 1e-9 >= due:
             out.append(stream)
             due += interval
             if due <= now:  # fell behind (slow loop): do not burst to catch up
-                due = now + interval
+                due = _next_grid(now, interval, inclusive=False)
         next_due[stream.msg_id] = due
     return out
