@@ -1,6 +1,6 @@
 """BOMPC against the PID on paper-square over several seeds: the #4 ratios per seed.
 
-The acceptance (tests/test_bompc.py) is on the scenario's own seed; this shows how far the
+The acceptance (tests/mpc/test_bompc.py) is on the scenario's own seed; this shows how far the
 ratios move when the sensor noise does. Each line: BOMPC's range RMS, rudder travel and
 propeller travel as fractions of the PID's on the same seed (bounds: ≤ 1, ≤ 0.7, ≤ 0.7),
 and BOMPC's settling time (bound ≤ 74 s) and in-zone share (≥ 0.99).

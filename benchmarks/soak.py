@@ -6,7 +6,7 @@ end of the first hour and at the end, every event the daemon announced against w
 (rotated) event log holds, the rotated log files, and whether any task died.
 Pass criteria (issue 8): no task dies, memory grows ≤ 10% after warm-up, logs rotate, the
 event log loses no event. Run: .venv/bin/python benchmarks/soak.py [--hours H]
-(also `make test-slow`, through tests/test_soak.py with a shorter run).
+(also `make test-slow`, through tests/system/test_soak.py with a shorter run).
 """
 
 from __future__ import annotations

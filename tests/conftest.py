@@ -1,9 +1,8 @@
-"""Shared fixtures and the hypothesis profiles (bounded in `make test`, long in `make fuzz`)."""
+"""MAVLink 2 for every test, and the hypothesis profiles (`make test` bounded, `make fuzz` long)."""
 
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 from hypothesis import HealthCheck, settings
 
@@ -18,16 +17,3 @@ settings.register_profile(
     "long", max_examples=20_000, deadline=None, suppress_health_check=[HealthCheck.too_slow]
 )
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
-
-REPO = Path(__file__).resolve().parent.parent
-
-
-def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 that is free right now (for a daemon's ground-station link)."""
-    import socket
-
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port: int = s.getsockname()[1]
-    s.close()
-    return port

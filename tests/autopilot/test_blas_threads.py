@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import free_udp_port
-from tests.test_crash_safety import BIN, _config
+from tests.helpers.daemon import _config
+from tests.helpers.paths import BIN, free_udp_port
 
 
 @pytest.mark.parametrize("solver", ["clarabel", "daqp"])

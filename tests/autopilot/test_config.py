@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from autopilot.config import ConfigError, load_config, parse_config
-from tests.conftest import REPO
+from tests.helpers.paths import REPO
 
 SHIPPED = REPO / "config.toml"
 

@@ -1,6 +1,6 @@
 """Hostile config.toml: whatever the file holds, the daemon gets a Config or one-line errors.
 
-tests/test_config.py checks hand-picked bad files; these are property/fuzz tests over
+tests/autopilot/test_config.py checks hand-picked bad files; these are property/fuzz tests over
 random values for every known key, random documents, random text and random bytes, and
 the persisted-parameter file (`ParamStore`). The contract (docs/architecture.md,
 "Configuration"): `parse_config`/`load_config` return a validated, frozen Config or raise
@@ -31,8 +31,8 @@ from autopilot.daemon import param_defaults
 from autopilot.gcs.transport import LinkEndpoint
 from autopilot.params import PARAMS, ParamStore
 from mpc.vessel import list_vessels
-from tests.conftest import REPO
-from tests.test_fuzz_support import INT64_MAX, budget, one_line
+from tests.helpers.fuzz import INT64_MAX, budget, one_line
+from tests.helpers.paths import REPO
 
 SHIPPED = REPO / "config.toml"
 CROSS_KEYS = {"control.d2_m", "control.control_steps", "vehicle.vessel", "gcs.signing_key_file",

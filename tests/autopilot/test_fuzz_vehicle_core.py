@@ -10,8 +10,8 @@ values, truncated and bit-flipped frames. Whatever arrives, every `ActuatorSetpo
 finite, inside the vessel's and config's limits, zero while disarmed, encodable for the
 board, and the telemetry for the ground station still packs.
 
-The decoders' own fuzz (never raising, counting drops) is in tests/test_drivers_*.py, and
-Navigator's in tests/test_navigation.py; this file checks what comes out the other end.
+The decoders' own fuzz (never raising, counting drops) is in tests/drivers/, and
+Navigator's in tests/autopilot/test_navigation.py; this file checks what comes out the other end.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ from drivers.stm32 import (
 from drivers.targets import TargetDecoder
 from drivers.ubx import encode_nav_pvt, encode_nav_relposned
 from mpc.vessel import load_vessel
-from tests.test_fuzz_support import budget
+from tests.helpers.fuzz import budget
 
 CFG = parse_config("")
 VESSEL = load_vessel("dtmb5415_2m")

@@ -23,8 +23,8 @@ from drivers.gnss import GnssDecoder
 from drivers.messages import FixQuality, GnssAccuracy, GnssMessage, GnssPosition, GnssVelocity
 from drivers.nmea import encode_rmc
 from drivers.ubx import encode_nav_pvt
-from tests.test_faults import _events, _failsafes, _run
-from tests.test_navigation import ORIGIN, RATE_HZ, Truth, _cfg, _feed, _stream
+from tests.helpers.faults import _events, _failsafes, _run
+from tests.helpers.nav import ORIGIN, RATE_HZ, Truth, _cfg, _feed, _stream
 
 
 def _decode(data: bytes) -> tuple[list[GnssMessage], GnssDecoder]:

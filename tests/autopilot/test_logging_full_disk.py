@@ -18,9 +18,9 @@ from autopilot import eventlog
 from autopilot.config import load_config
 from autopilot.daemon import Daemon
 from autopilot.gcs.tlog import TlogWriter
-from tests.conftest import free_udp_port
-from tests.test_crash_safety import _config
-from tests.test_gcs_support import GcsClient, LinkThread, mavlink
+from tests.helpers.daemon import _config
+from tests.helpers.gcs import GcsClient, LinkThread, mavlink
+from tests.helpers.paths import free_udp_port
 
 FULL = Path("/dev/full")
 WALL = 1_767_225_600.0  # 2026-01-01T00:00:00Z

@@ -12,8 +12,8 @@ from autopilot.config import parse_config
 from autopilot.params import ParamStore, backup_path
 from autopilot.vehicle import VehicleCore
 from mpc.vessel import load_vessel
-from tests.conftest import free_udp_port
-from tests.test_crash_safety import BIN, _config, _gcs, _heartbeat, _param
+from tests.helpers.daemon import _config, _gcs, _heartbeat, _param
+from tests.helpers.paths import BIN, free_udp_port
 
 
 def _two_generations(path: Path) -> None:

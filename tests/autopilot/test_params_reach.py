@@ -32,7 +32,7 @@ from autopilot.vehicle import VehicleCore
 from mpc.bompc import BompcParams
 from mpc.guidance import GuidanceParams
 from mpc.vessel import load_vessel
-from tests.test_gcs_support import GcsClient, LinkThread, mavlink
+from tests.helpers.gcs import GcsClient, LinkThread, mavlink
 
 CONFIG = '[target]\nsource = "mavlink"\n'
 """FOLL_SYSID drives the tracker when the target is a MAVLink system."""
@@ -138,7 +138,7 @@ def test_config_keys_take_their_defaults_from_the_parameter_table() -> None:
 
 def test_shipped_config_values_obey_the_parameter_table() -> None:
     """config.toml's seeded values and [params] are inside the table's ranges and rules."""
-    from tests.conftest import REPO
+    from tests.helpers.paths import REPO
 
     cfg = parse_config((REPO / "config.toml").read_text())
     store = ParamStore(defaults=param_defaults(cfg))
@@ -240,6 +240,6 @@ def _send_position(client: GcsClient) -> None:
 
 def test_the_documented_parameter_table_is_the_declaration() -> None:
     """docs/gcs.md lists every parameter as declared (`params.markdown_table()` regenerates it)."""
-    from tests.conftest import REPO
+    from tests.helpers.paths import REPO
 
     assert markdown_table() in (REPO / "docs" / "gcs.md").read_text()

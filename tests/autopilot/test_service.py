@@ -164,7 +164,7 @@ def test_service_install_command_reports_a_failed_step(tmp_path: Path,
 def test_compose_example_passes_the_configured_devices_and_host_network() -> None:
     """deploy/compose.yaml gives the container every serial device the sample config names."""
     from autopilot.devices import configured_devices
-    from tests.conftest import REPO
+    from tests.helpers.paths import REPO
 
     text = (REPO / "deploy/compose.yaml").read_text()
     cfg = load_config(REPO / "config.toml")

@@ -8,8 +8,8 @@ import tomllib
 from importlib import metadata
 
 from autopilot import __version__, version_triple
-from tests.conftest import REPO
-from tests.test_gcs_support import GcsClient, LinkThread, mavlink
+from tests.helpers.gcs import GcsClient, LinkThread, mavlink
+from tests.helpers.paths import REPO
 
 
 def test_version_is_the_one_in_pyproject() -> None:

@@ -36,7 +36,7 @@ from drivers.stm32 import (
     encode_setpoint,
 )
 
-DOC = Path(__file__).resolve().parent.parent / "docs" / "stm32-protocol.md"
+DOC = Path(__file__).resolve().parents[2] / "docs" / "stm32-protocol.md"
 
 # (doc section, wire hex, the message it carries, its seq) — docs/stm32-protocol.md §6.
 EXAMPLES = [

@@ -1,0 +1,1 @@
+"""Shared builders for the tests: no tests live here (paths, the GCS link, fakes, fuzz budgets)."""

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import asyncio
 import os
-import socket
 import threading
 import time
 from collections import deque
@@ -24,7 +23,7 @@ from pymavlink import mavutil
 
 from autopilot.gcs.link import GcsLink
 from autopilot.params import ParamStore
-from tests.gcs_fake import FakeVehicle
+from tests.helpers.fake_vehicle import FakeVehicle
 
 T = TypeVar("T")
 mavlink = mavutil.mavlink
@@ -178,13 +177,6 @@ class GcsClient:
     def close(self) -> None:
         """Close the socket."""
         self.conn.close()
-
-
-def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 that was free a moment ago."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def read_tlog(path: Path) -> list[Any]:

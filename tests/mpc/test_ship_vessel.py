@@ -28,7 +28,7 @@ def test_shipped_vessels_are_listed_and_load() -> None:
 
 def test_load_by_path(tmp_path: Path) -> None:
     """A path loads that file; the name comes from the file, not the path."""
-    src = Path(__file__).parents[1] / "mpc" / "vessels" / "kvlcc2_l7.toml"
+    src = Path(__file__).parents[2] / "mpc" / "vessels" / "kvlcc2_l7.toml"
     dst = tmp_path / "my_boat.toml"
     dst.write_text(src.read_text())
     assert load_vessel(dst) == load_vessel("kvlcc2_l7")
@@ -46,7 +46,7 @@ def test_kvlcc2_l7_values_are_the_published_ones() -> None:
 
 def _write_modified(tmp_path: Path, old: str, new: str) -> Path:
     """The shipped L7 file with one line replaced (old must occur exactly once)."""
-    text = (Path(__file__).parents[1] / "mpc" / "vessels" / "kvlcc2_l7.toml").read_text()
+    text = (Path(__file__).parents[2] / "mpc" / "vessels" / "kvlcc2_l7.toml").read_text()
     assert text.count(old) == 1, old
     path = tmp_path / "bad.toml"
     path.write_text(text.replace(old, new))

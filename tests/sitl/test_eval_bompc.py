@@ -1,4 +1,4 @@
-"""BOMPC in the evaluator: a smoke run (the acceptance itself is in tests/test_bompc.py)."""
+"""BOMPC in the evaluator: a smoke run (the acceptance itself is in tests/mpc/test_bompc.py)."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """Hostile vessel and scenario files: a mutated shipped file loads cleanly or says which key.
 
-tests/test_ship_vessel.py and tests/test_scenario_files.py check hand-picked bad files; here
-every shipped vessel and scenario is mutated at random (a key dropped; a value replaced by
+tests/mpc/test_ship_vessel.py and tests/sitl/test_scenario_files.py check hand-picked bad files;
+here every shipped vessel and scenario is mutated at random (a key dropped; a value replaced by
 a string, NaN, ±inf, a negative, a huge number, a bool, a list or a table; an unknown key
 added), written to a temporary file and loaded with `load_vessel` / `load_scenario`. The
 result is either a loaded object holding no NaN or infinity, or the loader's own error:
@@ -26,8 +26,7 @@ from hypothesis import strategies as st
 
 from mpc.vessel import VESSEL_DIR, Vessel, VesselFileError, list_vessels, load_vessel
 from sitl.scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
-from tests.conftest import REPO
-from tests.test_fuzz_support import (
+from tests.helpers.fuzz import (
     NOT_FINITE,
     Mutation,
     budget,
@@ -36,6 +35,7 @@ from tests.test_fuzz_support import (
     non_finite_floats,
     one_line,
 )
+from tests.helpers.paths import REPO
 
 VESSEL_DOCS = {n: tomllib.loads((VESSEL_DIR / f"{n}.toml").read_text()) for n in list_vessels()}
 SCENARIO_DIR = REPO / "sitl" / "scenarios"

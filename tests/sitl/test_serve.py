@@ -15,7 +15,7 @@ import serial
 
 from autopilot.config import load_config
 from sitl.serve import DEFAULT_LINK_DIR, default_config_path, open_pty, options_from_config
-from tests.conftest import REPO
+from tests.helpers.paths import REPO
 
 CONFIGS = sorted((REPO / "sitl" / "configs").glob("*.toml"))
 START_TIMEOUT_S = 30.0

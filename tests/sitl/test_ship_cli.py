@@ -34,7 +34,7 @@ def test_port_turn_and_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
 
 def test_zigzag_text_and_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """zigzag prints overshoot1_deg, overshoot2_deg and period_s, as text or JSON."""
-    vessel_file = Path(__file__).parents[1] / "mpc" / "vessels" / "kvlcc2_l7.toml"
+    vessel_file = Path(__file__).parents[2] / "mpc" / "vessels" / "kvlcc2_l7.toml"
     assert main(["manoeuvre", "zigzag", "--vessel", str(vessel_file), "--angle", "10"]) == 0
     text = capsys.readouterr().out
     assert "overshoot1_deg" in text and "period_s" in text

@@ -15,9 +15,9 @@ from autopilot.config import load_config, param_defaults
 from autopilot.modes import ModeNumber
 from autopilot.params import ParamStore
 from sitl.serve import open_pty, sweep_links
-from tests.conftest import REPO, free_udp_port
-from tests.test_failsafes import Rig
-from tests.test_serve_two_processes import BIN, _config, _stop
+from tests.helpers.paths import BIN, REPO, free_udp_port
+from tests.helpers.rig import Rig
+from tests.helpers.serve import _config, _stop
 
 HOLD = 4
 

@@ -9,40 +9,16 @@ FOLLOW and sees it follow the target. About 60 s of wall time.
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 
-from tests.conftest import REPO, free_udp_port
+from tests.helpers.paths import BIN, REPO, free_udp_port
+from tests.helpers.serve import _config, _stop
 
-BIN = Path(sys.executable).parent
-SIM_CONFIG = REPO / "sitl" / "configs" / "sim.toml"
 FOLLOW = 6
-
-
-def _config(tmp: Path, port: int) -> Path:
-    text = SIM_CONFIG.read_text()
-    text = text.replace("/tmp/bompc-sitl", str(tmp / "dev"))
-    text = text.replace("udpin:0.0.0.0:14550", f"udpin:127.0.0.1:{port}")
-    text = text.replace('dir = "logs"', f'dir = "{tmp / "logs"}"')
-    path = tmp / "sim.toml"
-    path.write_text(text)
-    return path
-
-
-def _stop(proc: subprocess.Popen[bytes]) -> int:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            return proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            return proc.wait()
-    return proc.returncode
 
 
 def test_sitl_serve_and_autopilot_run_follow_the_target(tmp_path: Path) -> None:

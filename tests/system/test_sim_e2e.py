@@ -18,7 +18,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot.sim import simulate
 from autopilot.vtime import VirtualTimeEventLoop
-from tests.conftest import REPO, free_udp_port
+from tests.helpers.paths import REPO, free_udp_port
 
 FOLLOW = 6
 
@@ -99,7 +99,7 @@ def test_paper_square_through_the_daemon_meets_the_acceptance(square: tuple) -> 
     assert m["in_zone_fraction"] >= 0.99
     assert m["range_min_m"] >= 300.0
     assert m["held_steps"] == 0
-    # The closed-loop evaluator's figures on the same case (tests/test_bompc.py) are
+    # The closed-loop evaluator's figures on the same case (tests/mpc/test_bompc.py) are
     # ~184 deg and ~23 rev/s (it brakes astern in the turns, D20); the daemon's navigation
     # adds some noise, not a multiple. The propeller stays inside #4's bound: 70 % of the
     # PID's 33.6 rev/s on this case.

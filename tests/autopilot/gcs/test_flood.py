@@ -21,8 +21,8 @@ import pytest
 from pymavlink.dialects.v20 import development as dialect
 from structlog.testing import capture_logs
 
-from tests.test_gcs_support import GcsClient, LinkThread, mavlink
-from tests.test_security_signing import KEY
+from tests.helpers.gcs import GcsClient, LinkThread, mavlink
+from tests.helpers.signing import KEY
 
 REQUEST_MESSAGE = mavlink.MAV_CMD_REQUEST_MESSAGE
 VERSION = mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION

@@ -9,8 +9,8 @@ full of NaN). After each batch a read-only request must still be answered, every
 must be finite and in range, and the vehicle must have been handed only finite values; at
 the end heartbeats still flow and the tlog still reads back.
 
-tests/test_gcs_link.py::test_junk_datagrams_do_not_become_ground_stations covers one junk
-datagram; the driver decoders' own fuzz lives in tests/test_drivers_*.py.
+tests/autopilot/gcs/test_link.py::test_junk_datagrams_do_not_become_ground_stations covers one junk
+datagram; the driver decoders' own fuzz lives in tests/drivers/.
 """
 
 from __future__ import annotations
@@ -28,9 +28,9 @@ from autopilot.gcs.vehicle import MODE_HOLD, TargetReport
 from autopilot.params import PARAMS
 from drivers.mavlink_target import observation_from_report
 from drivers.messages import TargetObservation
-from tests.gcs_fake import FakeVehicle
-from tests.test_fuzz_support import budget
-from tests.test_gcs_support import GcsClient, LinkThread, mavlink, read_tlog
+from tests.helpers.fake_vehicle import FakeVehicle
+from tests.helpers.fuzz import budget
+from tests.helpers.gcs import GcsClient, LinkThread, mavlink, read_tlog
 
 PROBE = b"SR_AIS"
 

@@ -11,8 +11,9 @@ import pytest
 
 from autopilot.gcs.vehicle import MODE_FOLLOW, MODE_HOLD
 from autopilot.params import ParamStore
-from tests.gcs_fake import FakeVehicle
-from tests.test_gcs_support import GcsClient, LinkThread, free_udp_port, mavlink, read_tlog
+from tests.helpers.fake_vehicle import FakeVehicle
+from tests.helpers.gcs import GcsClient, LinkThread, mavlink, read_tlog
+from tests.helpers.paths import free_udp_port
 
 
 @pytest.fixture

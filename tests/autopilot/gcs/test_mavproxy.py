@@ -13,7 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.test_gcs_support import LinkThread, free_udp_port
+from tests.helpers.gcs import LinkThread
+from tests.helpers.paths import free_udp_port
 
 MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
 MODULES = "link,signing,log,ftp,param,arm,mode,cmdlong,misc,wp,fence,adsb"

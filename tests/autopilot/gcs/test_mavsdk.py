@@ -8,7 +8,8 @@ from typing import Any, TypeVar
 
 import pytest
 
-from tests.test_gcs_support import LinkThread, free_udp_port
+from tests.helpers.gcs import LinkThread
+from tests.helpers.paths import free_udp_port
 
 mavsdk = pytest.importorskip("mavsdk.asyncio", reason="MAVSDK not installed (pip install mavsdk)")
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402

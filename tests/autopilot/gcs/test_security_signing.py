@@ -1,6 +1,6 @@
 """Security of the ground-station link with signing on: who may act, replays, the key's secrecy.
 
-tests/test_gcs_signing.py already covers: an unsigned and a wrong-key COMMAND_LONG arm
+tests/autopilot/gcs/test_signing.py already covers: an unsigned and a wrong-key COMMAND_LONG arm
 (test_unsigned_arm_is_refused_and_a_signed_one_accepted, test_a_badly_signed_command_is_refused),
 an unsigned PARAM_SET, MISSION_CLEAR_ALL and SET_MODE
 (test_unsigned_writes_are_refused_but_reads_allowed), the same signed bytes replayed on the
@@ -37,9 +37,9 @@ from autopilot import eventlog
 from autopilot.gcs.signing import TICKS_PER_S
 from autopilot.gcs.vehicle import MODE_FOLLOW, MODE_HOLD
 from autopilot.params import PARAMS
-from tests.test_gcs_support import GcsClient, LinkThread, mavlink, read_tlog
+from tests.helpers.gcs import GcsClient, LinkThread, mavlink, read_tlog
+from tests.helpers.signing import KEY, _ack, _arm_msg, _signed_packet
 
-KEY = hashlib.sha256(b"test_security_signing: the boat's key").digest()
 WRONG_KEY = hashlib.sha256(b"test_security_signing: an attacker's guess").digest()
 OFFERED_KEY = hashlib.sha256(b"test_security_signing: a key offered by SETUP_SIGNING").digest()
 GCS_SYSID, GCS_COMPID = 255, 190
@@ -83,10 +83,6 @@ def _probe(client: GcsClient, name: bytes = b"TRK_D2") -> Any:
     """A read-only request whose answer shows everything sent before it was handled."""
     client.mav.param_request_read_send(1, 1, name, -1)
     return client.wait("PARAM_VALUE", cond=lambda m: m.param_id == name.decode())
-
-
-def _ack(client: GcsClient, command: int) -> int:
-    return int(client.wait("COMMAND_ACK", cond=lambda m: m.command == command).result)
 
 
 @dataclass(frozen=True)
@@ -219,19 +215,6 @@ def test_the_same_write_with_the_key_does_take_effect(
     finally:
         if sender is not legit:
             sender.close()
-
-
-def _signed_packet(client: GcsClient, msg: Any, timestamp: int) -> bytes:
-    """`msg` packed and signed by `client` as if at signing `timestamp` (10 µs ticks)."""
-    client.mav.signing.timestamp = timestamp
-    buf = bytes(msg.pack(client.mav))
-    client.mav.seq = (client.mav.seq + 1) % 256
-    return buf
-
-
-def _arm_msg(client: GcsClient, arm: int) -> Any:
-    return client.mav.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, arm,
-                                          0, 0, 0, 0, 0, 0)
 
 
 def test_a_correctly_signed_packet_older_than_the_last_one_is_refused(

@@ -18,7 +18,7 @@ from autopilot.gcs.signing import (
     load_key,
     wall_to_signing_ticks,
 )
-from tests.test_gcs_support import GcsClient, LinkThread, mavlink, read_tlog
+from tests.helpers.gcs import GcsClient, LinkThread, mavlink, read_tlog
 
 KEY = bytes(range(100, 132))
 WRONG_KEY = bytes(range(32))

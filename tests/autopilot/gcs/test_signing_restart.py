@@ -15,8 +15,8 @@ from pathlib import Path
 import pytest
 
 from autopilot.gcs.signing import PERSIST_INTERVAL_S, Signing
-from tests.test_gcs_support import GcsClient, LinkThread, mavlink
-from tests.test_security_signing import KEY, _ack, _arm_msg, _signed_packet
+from tests.helpers.gcs import GcsClient, LinkThread, mavlink
+from tests.helpers.signing import KEY, _ack, _arm_msg, _signed_packet
 
 
 @pytest.fixture

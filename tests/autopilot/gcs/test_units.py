@@ -17,7 +17,7 @@ from autopilot.gcs.tlog import TlogWriter, packet_msg_id
 from autopilot.gcs.transport import EndpointError, LinkEndpoint
 from autopilot.gcs.vehicle import Telemetry
 from autopilot.params import ParamStore
-from tests.gcs_fake import FakeVehicle, scene
+from tests.helpers.fake_vehicle import FakeVehicle, scene
 
 
 def _codec(sysid: int = 255) -> mavlink.MAVLink:
