@@ -187,6 +187,9 @@ def rewrite_imports(text: str, where: str, warnings: list[str]) -> str:
         table = NAMES.get(old, {})
         moved = new_module(old)
         if not table and moved == old:
+            if old.startswith("tests.") and old.split(".")[-1].startswith("test_"):
+                warnings.append(f"{where}:{node.lineno}: imports from test module {old}; "
+                                "move what it needs to tests/helpers/")
             continue
         groups: dict[str, list[str]] = {}
         for alias in node.names:
