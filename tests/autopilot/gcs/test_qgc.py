@@ -37,8 +37,8 @@ import pytest
 
 from autopilot.gcs import dialect as mavlink
 from autopilot.gcs.signing import TICKS_PER_S
-from tests.gcs_fake import FakeVehicle
-from tests.test_gcs_support import LinkThread
+from tests.helpers.fake_vehicle import FakeVehicle
+from tests.helpers.gcs import LinkThread
 
 KEY = bytes(range(7, 39))
 WAIT_S = 5.0

@@ -12,7 +12,7 @@ import pytest
 from autopilot.gcs import dialect as mavlink
 from autopilot.gcs.transport import RADIO_BAUD, EndpointError, LinkEndpoint
 from drivers.transport import parse_url
-from tests.test_gcs_support import LinkThread
+from tests.helpers.gcs import LinkThread
 
 
 def _heartbeats(data: bytes) -> list[object]:

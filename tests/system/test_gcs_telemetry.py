@@ -17,7 +17,7 @@ import pytest
 from autopilot.gcs import dialect as mavlink
 from autopilot.sim import simulate
 from autopilot.vtime import VirtualTimeEventLoop
-from tests.conftest import free_udp_port
+from tests.helpers.paths import free_udp_port
 
 
 class Station(asyncio.DatagramProtocol):
