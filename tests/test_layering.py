@@ -161,3 +161,31 @@ def test_the_cycle_check_finds_a_cycle(tmp_path: Path) -> None:
     (pkg / "typing_only.py").write_text(
         "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from pkg import lazy\n")
     assert import_cycles(tmp_path, ("pkg",)) == [["pkg.a", "pkg.c", "pkg.sub.b"]]
+
+
+def _test_imports(path: Path) -> set[str]:
+    """Every `tests.*` module a test file imports (anywhere in it)."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            out.add(node.module)
+        elif isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+    return {m for m in out if m == "tests" or m.startswith("tests.")}
+
+
+def test_test_modules_share_builders_only_through_helpers() -> None:
+    """No test module imports another test module or conftest: shared builders live in
+    tests/helpers/, and tests sit in the folder of the package they test."""
+    tests = REPO / "tests"
+    breaches = []
+    for path in sorted(tests.rglob("*.py")):
+        rel = path.relative_to(REPO).as_posix()
+        if rel.startswith("tests/helpers/"):
+            continue
+        bad = {m for m in _test_imports(path) if not m.startswith("tests.helpers")}
+        if bad:
+            breaches.append(f"{rel} imports {', '.join(sorted(bad))}")
+    flat = sorted(p.name for p in tests.glob("test_*.py") if p.name != "test_layering.py")
+    assert not breaches, breaches
+    assert not flat, f"test files outside a package folder: {flat}"
