@@ -2,7 +2,7 @@
 
 Pure and synchronous: the daemon calls `Navigator.update` with every decoded GNSS message and
 `Navigator.solution` when it needs the own-ship state. Positions go to a local NED tangent
-plane fixed at the first good fix (pymap3d). The state is given at the *reference point* of
+plane fixed at the first good fix (drivers.geodesy). The state is given at the *reference point* of
 the hull (the origin of the antenna offsets in `GnssConfig`): each antenna's position is
 moved by its lever arm rotated by the heading, and its velocity by the lever arm × r.
 
@@ -19,9 +19,8 @@ import math
 from collections import deque
 from dataclasses import dataclass, field, replace
 
-import pymap3d
-
 from autopilot.config import GnssConfig
+from drivers.geodesy import TangentPlane
 from drivers.messages import (
     FixQuality,
     GnssAccuracy,
@@ -210,6 +209,7 @@ class Navigator:
             "stern": _Receiver("stern", gnss_cfg.stern.antenna_x_m, gnss_cfg.stern.antenna_y_m),
         }
         self._origin: tuple[float, float, float] | None = None
+        self._plane: TangentPlane | None = None
         if origin is not None and _sane_geodetic(*origin):
             self._origin = (float(origin[0]), float(origin[1]), float(origin[2]))
         self._hist_label = ""
@@ -234,6 +234,14 @@ class Navigator:
         """The tangent plane's origin (lat°, lon°, alt m), None before the first good fix."""
         return self._origin
 
+    def _tangent_plane(self) -> TangentPlane:
+        """The tangent plane at the origin (made again whenever the origin changes)."""
+        assert self._origin is not None
+        plane = self._plane
+        if plane is None or plane.origin != self._origin:
+            plane = self._plane = TangentPlane(*self._origin)
+        return plane
+
     def geodetic_to_ned(
         self, lat_deg: float, lon_deg: float, alt_m: float | None = None
     ) -> tuple[float, float] | None:
@@ -243,8 +251,7 @@ class Navigator:
         alt = self._origin[2] if alt_m is None else alt_m
         if not _sane_geodetic(lat_deg, lon_deg, alt):
             return None
-        n, e, _ = pymap3d.geodetic2ned(lat_deg, lon_deg, alt, *self._origin)
-        n, e = float(n), float(e)
+        n, e, _ = self._tangent_plane().to_ned(float(lat_deg), float(lon_deg), float(alt))
         return (n, e) if math.isfinite(n) and math.isfinite(e) else None
 
     def ned_to_geodetic(
@@ -255,8 +262,7 @@ class Navigator:
             return None
         if max(abs(x_m), abs(y_m), abs(z_m)) > 1.0e6:
             return None
-        lat, lon, alt = pymap3d.ned2geodetic(x_m, y_m, z_m, *self._origin)
-        out = (float(lat), float(lon), float(alt))
+        out = self._tangent_plane().to_geodetic(float(x_m), float(y_m), float(z_m))
         return out if all(math.isfinite(v) for v in out) else None
 
     # ---- input ---------------------------------------------------------------------------

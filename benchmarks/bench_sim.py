@@ -1,14 +1,21 @@
 """Wall time of `autopilot sim` (the whole daemon + simulator) and of `sitl run`.
 
-Targets: `autopilot sim --scenario paper-square` (600 s simulated) ≤ 10 s wall (issue 7);
-`sitl run --scenario paper-square` ≤ 5 s wall (issue 4). Median of several runs, each a
-fresh process, so imports count as a user would see them.
-Run: .venv/bin/python benchmarks/bench_sim.py [--runs N]
+Targets (issue 14): 600 s of paper-square through `autopilot sim --no-plots` in ≤ 3 s wall,
+`sitl run --scenario paper-square` in ≤ 1.5 s, both quiet-equivalent: time × 2.41 /
+yardstick ms, the yardstick (../shared/bench/yardstick.py, the MMG right-hand side in plain
+floats) measured before and after the runs in this same process tree, its mean used.
+Median of several runs, each a fresh process, so imports count as a user would see them.
+One more run of each in this process splits the time: how much is the controller's step
+(the sum of its solve times) and how much is everything else.
+Run: .venv/bin/python benchmarks/bench_sim.py [--runs N] [--yardstick PATH]
 """
 
 from __future__ import annotations
 
 import argparse
+import asyncio
+import json
+import os
 import statistics
 import subprocess
 import sys
@@ -17,6 +24,32 @@ import time
 from pathlib import Path
 
 BIN = Path(sys.executable).parent
+ROOT = Path(__file__).resolve().parent.parent
+QUIET_YARDSTICK_MS = 2.41
+"""The yardstick on a quiet 2-core box; quiet-equivalent = time × this / yardstick now."""
+SIM_TARGET_S = 3.0
+RUN_TARGET_S = 1.5
+
+
+def find_yardstick(given: str | None = None) -> Path | None:
+    """The yardstick script: --yardstick, $BOMPC_YARDSTICK, or shared/bench/ beside the repo."""
+    for cand in (given, os.environ.get("BOMPC_YARDSTICK")):
+        if cand:
+            return Path(cand)
+    for base in (ROOT.parent, ROOT.parent.parent):
+        path = base / "shared" / "bench" / "yardstick.py"
+        if path.is_file():
+            return path
+    return None
+
+
+def yardstick_ms(path: Path | None) -> float | None:
+    """One yardstick reading (ms), or None without the script."""
+    if path is None:
+        return None
+    out = subprocess.run([sys.executable, str(path)], check=True, capture_output=True,
+                         text=True).stdout
+    return float(out.split()[-1])
 
 
 def _time(cmd: list[str]) -> float:
@@ -25,21 +58,74 @@ def _time(cmd: list[str]) -> float:
     return time.perf_counter() - t0
 
 
+def _split_sim(scenario: str) -> tuple[float, float]:
+    """(loop wall s, controller step s) of one in-process `autopilot sim` run."""
+    from autopilot.sim import simulate
+    from autopilot.vtime import VirtualTimeEventLoop
+
+    args = argparse.Namespace(scenario=scenario, controller="bompc", duration=None, seed=None,
+                              realtime=False, speed=1.0, gcs=[], json=True, no_plots=True,
+                              gnss_protocol="nmea", param=[])
+    with tempfile.TemporaryDirectory() as tmp, \
+            asyncio.Runner(loop_factory=VirtualTimeEventLoop) as runner:
+        out = runner.run(simulate(args, Path(tmp)))
+    return out["wall_s"], float(out["result"].step_ms.sum()) / 1000.0
+
+
+def _split_run(scenario: str) -> tuple[float, float]:
+    """(closed-loop wall s, controller step s) of one in-process `sitl run`."""
+    from sitl.evaluate import run_scenario
+
+    res = run_scenario(scenario, "bompc")
+    return res.metrics["wall_s"], float(res.step_ms.sum()) / 1000.0
+
+
+def _line(name: str, times: list[float], ys: float | None, target_s: float) -> str:
+    med = statistics.median(times)
+    runs = ", ".join(f"{t:.2f}" for t in times)
+    if ys is None:
+        return f"{name}: median {med:.2f} s wall (runs: {runs}); no yardstick found"
+    q = med * QUIET_YARDSTICK_MS / ys
+    verdict = "holds" if q <= target_s else "does not hold"
+    return (f"{name}: median {med:.2f} s wall (runs: {runs}) = {q:.2f} s quiet-equivalent "
+            f"(target ≤ {target_s:g} s: {verdict})")
+
+
 def main() -> None:
-    """Time both commands and print their medians."""
-    p = argparse.ArgumentParser(description=__doc__)
+    """Time both commands, print medians, yardstick and quiet-equivalents."""
+    p = argparse.ArgumentParser(description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--runs", type=int, default=5)
     p.add_argument("--scenario", default="paper-square")
+    p.add_argument("--yardstick", default=None, help="path of shared/bench/yardstick.py")
+    p.add_argument("--no-split", action="store_true",
+                   help="skip the in-process runs that measure the controller's share")
+    p.add_argument("--json", action="store_true", help="also print the figures as JSON")
     args = p.parse_args()
+    ypath = find_yardstick(args.yardstick)
+    y0 = yardstick_ms(ypath)
     with tempfile.TemporaryDirectory() as tmp:
         sim = [_time([str(BIN / "autopilot"), "sim", "--scenario", args.scenario, "--out",
                       str(Path(tmp) / f"r{i}"), "--no-plots"]) for i in range(args.runs)]
     run = [_time([str(BIN / "sitl"), "run", "--scenario", args.scenario])
            for _ in range(args.runs)]
-    print(f"autopilot sim {args.scenario}: median {statistics.median(sim):.2f} s wall "
-          f"(runs: {', '.join(f'{t:.2f}' for t in sim)}; target ≤ 10 s)")
-    print(f"sitl run {args.scenario}: median {statistics.median(run):.2f} s wall "
-          f"(runs: {', '.join(f'{t:.2f}' for t in run)}; target ≤ 5 s)")
+    y1 = yardstick_ms(ypath)
+    ys = None if y0 is None or y1 is None else (y0 + y1) / 2.0
+    if ys is not None:
+        print(f"yardstick: {ys:.3f} ms (before {y0:.3f}, after {y1:.3f}; quiet "
+              f"{QUIET_YARDSTICK_MS} ms)")
+    print(_line(f"autopilot sim {args.scenario} --no-plots", sim, ys, SIM_TARGET_S))
+    print(_line(f"sitl run {args.scenario}", run, ys, RUN_TARGET_S))
+    report: dict[str, object] = {"yardstick_ms": ys, "sim_s": sim, "run_s": run}
+    if not args.no_split:
+        for name, fn in (("autopilot sim", _split_sim), ("sitl run", _split_run)):
+            loop_s, ctrl_s = fn(args.scenario)
+            print(f"  {name} in-process: closed loop {loop_s:.2f} s wall, of which the "
+                  f"controller's step {ctrl_s:.2f} s ({ctrl_s / loop_s:.0%}), the rest "
+                  f"{loop_s - ctrl_s:.2f} s")
+            report[f"{name} split"] = {"loop_s": loop_s, "controller_s": ctrl_s}
+    if args.json:
+        print(json.dumps(report))
 
 
 if __name__ == "__main__":

@@ -10,7 +10,7 @@ those actual values held over the step.
 Devices sample the plant between steps: `state_at(t)` carries the last step's state to
 ``t`` along its velocity and yaw rate (|t − t_step| ≤ one step), and `antenna(xy, t)` gives
 an antenna's NED position and velocity (lever arm rotated by ψ, plus ω × arm) and its
-latitude/longitude (pymap3d).
+latitude/longitude (drivers.geodesy: pymap3d's formulas on floats).
 """
 
 from __future__ import annotations
@@ -19,9 +19,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import pymap3d
 from numpy.typing import NDArray
 
+from drivers.geodesy import TangentPlane
 from mpc.environment import CALM, Environment
 from mpc.integrate import IntegrationStepError, rk4_step
 from mpc.vessel import Vessel
@@ -89,6 +89,7 @@ class Plant:
         self.delta_rad = float(delta_rad)
         """Actual rudder angle (rad, + starboard): the board emulator sets it."""
         self.origin = (float(origin[0]), float(origin[1]), float(origin[2]))
+        self._plane = TangentPlane(*self.origin)
         self.t_s = float(t0_s)
         """Simulation time of ``state``."""
 
@@ -160,13 +161,11 @@ class Plant:
 
     def to_geodetic(self, x_m: float, y_m: float, down_m: float = 0.0) -> tuple[float, ...]:
         """(lat°, lon°, alt m) of a NED point on this plant's tangent plane."""
-        lat, lon, alt = pymap3d.ned2geodetic(x_m, y_m, down_m, *self.origin)
-        return float(lat), float(lon), float(alt)
+        return self._plane.to_geodetic(float(x_m), float(y_m), float(down_m))
 
     def from_geodetic(self, lat_deg: float, lon_deg: float,
                       alt_m: float | None = None) -> tuple[float, float, float]:
         """NED (x, y, down) of a geodetic point on this plant's tangent plane."""
         alt = self.origin[2] if alt_m is None else alt_m
-        n, e, d = pymap3d.geodetic2ned(lat_deg, lon_deg, alt, *self.origin)
-        return float(n), float(e), float(d)
+        return self._plane.to_ned(float(lat_deg), float(lon_deg), float(alt))
 
