@@ -16,6 +16,7 @@ latitude/longitude (drivers.geodesy: pymap3d's formulas on floats).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,6 +93,7 @@ class Plant:
         self._plane = TangentPlane(*self.origin)
         self.t_s = float(t0_s)
         """Simulation time of ``state``."""
+        self._shaft_power: Callable[..., float] | None = None
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, trajectory: TargetTrajectory | None = None, *,
@@ -111,7 +113,7 @@ class Plant:
         """Advance ``dt_s`` with the actual n and δ held (RK4 on the MMG model)."""
         new = np.asarray(rk4_step(self.state, self.n_rps, self.delta_rad, dt_s, self.vessel,
                                   self.env), dtype=float)
-        if not np.all(np.isfinite(new)):
+        if not all(map(math.isfinite, new.tolist())):
             raise IntegrationStepError(
                 f"plant state diverged at t = {self.t_s + dt_s:g} s (vessel "
                 f"{self.vessel.name!r}, dt_s = {dt_s:g} s)")
@@ -120,15 +122,18 @@ class Plant:
 
     def shaft_power_w(self) -> float:
         """Shaft power now (the evaluator's definition, for the energy metric)."""
-        from sitl.evaluate import _shaft_power  # lazily: evaluate pulls in the controllers
+        power = self._shaft_power
+        if power is None:  # imported on first use: sitl.evaluate pulls in the controllers
+            from sitl.evaluate import _shaft_power
 
-        return _shaft_power(self.vessel, self.env, self.state, self.n_rps)
+            power = self._shaft_power = _shaft_power
+        return power(self.vessel, self.env, self.state, self.n_rps)
 
     # ---- sampling ----------------------------------------------------------------------
 
     def state_at(self, t_s: float) -> tuple[float, float, float, float, float, float]:
         """(u, v, r, x, y, ψ) carried from the last step to ``t_s`` along velocity and r."""
-        u, v, r, x, y, psi = (float(s) for s in self.state)
+        u, v, r, x, y, psi = self.state.tolist()
         dt = t_s - self.t_s
         if dt != 0.0:
             c, s = math.cos(psi), math.sin(psi)

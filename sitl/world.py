@@ -348,7 +348,7 @@ class World:
     def _record(self, k: int, t: float) -> None:
         """Write row k: own-ship truth, actual and commanded actuators, shaft power."""
         cols = self._cols
-        u, v, r, x, y, psi = (float(s) for s in self.plant.state)
+        u, v, r, x, y, psi = self.plant.state.tolist()
         cmd_n, cmd_d = self.board.command_at(t)
         cols["t_s"][k] = t
         cols["u_mps"][k], cols["v_mps"][k], cols["r_rad_s"][k] = u, v, r

@@ -141,7 +141,7 @@ class GnssReceiverSim:
         self._clock_offset_s = 0.0
         self._clock_offset_window = (math.inf, -math.inf)
         self._pending_jump: tuple[float, float] | None = None
-        self._z = np.zeros(3)
+        self._z = (0.0, 0.0, 0.0)
         self._z_t = -math.inf
         self.epochs = 0
         """Epochs built."""
@@ -232,11 +232,13 @@ class GnssReceiverSim:
         tau = self.noise.tau_s(q)
         gap = t_s - self._z_t
         a = math.exp(-gap / tau) if tau > 0.0 and math.isfinite(gap) else 0.0
-        self._z = a * self._z + math.sqrt(1.0 - a * a) * w
+        b = math.sqrt(1.0 - a * a)
+        w0, w1, w2 = w.tolist()
+        z0, z1, z2 = self._z
+        self._z = z = (a * z0 + b * w0, a * z1 + b * w1, a * z2 + b * w2)  # floats: no numpy
         self._z_t = t_s
         s = self.noise.sigma_m(q)
-        return (s * float(self._z[0]), s * float(self._z[1]),
-                s * self.noise.vertical_factor * float(self._z[2]))
+        return s * z[0], s * z[1], s * self.noise.vertical_factor * z[2]
 
     # ---- bytes ---------------------------------------------------------------------------
 
