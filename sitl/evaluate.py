@@ -159,7 +159,7 @@ def _simulate(sc: Scenario, name: str, ctrl: Controller, v_ctrl: Any, v_plant: A
 
     for k in range(n_steps + 1):
         t = k * dt
-        u, v, r, x, y, psi = (float(s) for s in state)
+        u, v, r, x, y, psi = state.tolist()
         # Target fixes due by now go into the filter (radar sees from own ship's position).
         for t_fix in sensor.due(t):
             # Own ship at the fix time (straight-line back-extrapolation; exact at t_fix = t).
@@ -209,14 +209,18 @@ def _simulate(sc: Scenario, name: str, ctrl: Controller, v_ctrl: Any, v_plant: A
                 sp_psi_h, sp_u_h = sp.desired_heading_rad, sp.desired_speed_mps
                 est = (track.x_m, track.y_m, track.course_rad, track.speed_mps)
 
-        tgt = trajectory.state(t)
-        _record(cols, k, t, state, n_act, delta_act, cmd_n, cmd_delta, tgt, est,
+        _record(cols, k, t, state, n_act, delta_act, cmd_n, cmd_delta, est,
                 sp_psi_h, sp_u_h, _shaft_power(v_plant, env, state, n_act))
         if k == n_steps:
             break
         n_act, delta_act = step_actuators(cmd_n, cmd_delta, n_act, delta_act, dt, v_plant)
         state = np.asarray(rk4_step(state, n_act, delta_act, dt, v_plant, env), dtype=float)
 
+    # The target's truth at every row at once (the same values as one state() per row).
+    tgt = trajectory.states(np.arange(n_steps + 1) * dt)
+    for key, col in zip(("tgt_x_m", "tgt_y_m", "tgt_course_rad", "tgt_speed_mps"), tgt,
+                        strict=False):
+        cols[key][:] = col
     _geometry(cols, sc)
     wall = time.perf_counter() - wall0
     steps = step_ms[:k_ctrl]
@@ -229,18 +233,16 @@ def _simulate(sc: Scenario, name: str, ctrl: Controller, v_ctrl: Any, v_plant: A
 
 
 def _record(cols: dict[str, NDArray[np.float64]], k: int, t: float, state: NDArray[np.float64],
-            n: float, delta: float, cmd_n: float, cmd_delta: float, tgt: Any,
+            n: float, delta: float, cmd_n: float, cmd_delta: float,
             est: tuple[float, float, float, float], psi_h: float, u_h: float,
             power: float) -> None:
-    """Write one plant-rate row."""
+    """Write one plant-rate row (the target's truth is filled for all rows at the end)."""
     cols["t_s"][k] = t
     for key, value in zip(("u_mps", "v_mps", "r_rad_s", "x_m", "y_m", "psi_rad"), state,
                           strict=True):
         cols[key][k] = value
     cols["n_rps"][k], cols["delta_rad"][k] = n, delta
     cols["n_cmd_rps"][k], cols["delta_cmd_rad"][k] = cmd_n, cmd_delta
-    cols["tgt_x_m"][k], cols["tgt_y_m"][k] = tgt.x_m, tgt.y_m
-    cols["tgt_course_rad"][k], cols["tgt_speed_mps"][k] = tgt.course_rad, tgt.speed_mps
     (cols["est_x_m"][k], cols["est_y_m"][k], cols["est_course_rad"][k],
      cols["est_speed_mps"][k]) = est
     cols["psi_h_rad"][k], cols["u_h_mps"][k] = psi_h, u_h
