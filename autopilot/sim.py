@@ -183,33 +183,59 @@ class _DaemonFaults:
 
 async def simulate(args: argparse.Namespace, run_dir: Path) -> dict[str, Any]:
     """Run daemon + world for the scenario; return the run's summary."""
-    from sitl.scenario import load_scenario, resolve_vessel_path, with_overrides
-    from sitl.world import World
+    from sitl.scenario import load_scenario, with_overrides
 
     sc = args.scenario if not isinstance(args.scenario, str) else load_scenario(args.scenario)
     sc = with_overrides(sc, seed=args.seed, duration_s=args.duration)
-    controller = args.controller
+    overrides = (coerce_fields(BompcParams, sc.overrides_for("bompc"))
+                 if args.controller == "bompc" else {})  # bad overrides fail before any file
+    world, daemon = _build(args, sc, run_dir)
+    _set_parameters(daemon, sc, overrides, getattr(args, "param", None) or [])
+    recorder = _StepRecorder(world)
+    daemon.core.step_listeners.append(recorder.on_step)
+    for listener in getattr(args, "step_listeners", []):
+        daemon.core.step_listeners.append(listener)
+    operator = _Operator(daemon, world.plant.n_rps)
+    wall0 = time.perf_counter()
+    rc = await _run(args, sc, world, daemon, operator)
+    wall_s = time.perf_counter() - wall0
+    result = world.result(args.controller, step_ms=recorder.step_ms, held_steps=recorder.held)
+    return {"scenario": sc, "result": result, "rc": rc, "wall_s": wall_s,
+            "follow_t_s": operator.follow_t_s, "world": world, "daemon": daemon}
+
+
+def _build(args: argparse.Namespace, sc: Any, run_dir: Path) -> tuple[Any, Daemon]:
+    """The run folder's config.toml, then the World and the Daemon on one memory hub.
+
+    The World is made first: the daemon's tangent plane is put at the simulator's origin,
+    so both speak one NED frame.
+    """
+    from mpc.vessel import load_vessel
+    from sitl.scenario import resolve_vessel_path
+    from sitl.world import World
+
     gcs = list(args.gcs) if args.gcs else (
         [DEFAULT_REALTIME_GCS] if args.realtime else [VIRTUAL_GCS])
     vessel_path = resolve_vessel_path(sc.source, sc.vessel.controller)
-    from mpc.vessel import load_vessel
-
     run_dir.mkdir(parents=True, exist_ok=True)
     antenna_x = ANTENNA_FRACTION_OF_LPP * load_vessel(vessel_path).lpp_m
     cfg_path = run_dir / "config.toml"
-    cfg_path.write_text(sim_config_text(sc, controller, gcs, vessel_path, antenna_x,
+    cfg_path.write_text(sim_config_text(sc, args.controller, gcs, vessel_path, antenna_x,
                                         rotate_mb=getattr(args, "rotate_mb", 50.0)))
     cfg = load_config(cfg_path)
     hub = MemoryHub()
     world = World(sc, seed=sc.seed, hub=hub, speed=1.0, gnss_protocol=args.gnss_protocol,
                   antenna_bow_xy_m=(antenna_x, 0.0), antenna_stern_xy_m=(-antenna_x, 0.0))
-    overrides = (coerce_fields(BompcParams, sc.overrides_for("bompc"))
-                 if controller == "bompc" else {})
-    # The daemon's tangent plane at the simulator's origin, so both speak one NED frame.
     daemon = Daemon(cfg, hub=hub, log_dir=run_dir, console_log=False,
                     wall_clock=time.time if args.realtime else _sim_wall_clock(),
                     origin=world.plant.origin)
-    # The scenario's guidance (Froude-scaled on a model hull) as the daemon's parameters.
+    return world, daemon
+
+
+def _set_parameters(daemon: Daemon, sc: Any, overrides: dict[str, Any],
+                    params: list[str]) -> None:
+    """The scenario's guidance (Froude-scaled on a model hull), its BOMPC overrides, and
+    each ``--param``, as the daemon's parameters; overrides without one go to the core."""
     g = sc.guidance
     for name, value in (("GUI_TAU_S", g.range_time_constant_s),
                         ("GUI_VCLOSE", g.closing_speed_max_mps),
@@ -222,7 +248,7 @@ async def simulate(args: argparse.Namespace, run_dir: Path) -> dict[str, Any]:
         name = _PARAM_OF_OVERRIDE.get(key)
         if name is not None:
             daemon.params.set(name, value)
-    for item in getattr(args, "param", None) or []:
+    for item in params:
         name, _, value = item.partition("=")
         ok, why = daemon.params.set(name.strip(), _number(value))
         if not ok:
@@ -230,26 +256,34 @@ async def simulate(args: argparse.Namespace, run_dir: Path) -> dict[str, Any]:
     daemon.core._overrides.update({k: v for k, v in overrides.items()
                                    if k not in _PARAM_OF_OVERRIDE})
     daemon.core._params_dirty = True
-    step_ms: list[float] = []
-    held = [0]
 
-    def on_step(report: StepReport) -> None:
+
+class _StepRecorder:
+    """Listens to each control step: the solve times, held steps, and what the World plots
+    beside the truth (the desired heading/speed, the target estimate)."""
+
+    def __init__(self, world: Any) -> None:
+        self.world = world
+        self.step_ms: list[float] = []
+        self.held = 0
+
+    def on_step(self, report: StepReport) -> None:
         sp = report.command.setpoint
         tt = report.target
         if sp is not None:
-            step_ms.append(sp.solve_ms)
-            held[0] += sp.status.value == "held"
-            world.hold(psi_h_rad=sp.desired_heading_rad, u_h_mps=sp.desired_speed_mps)
+            self.step_ms.append(sp.solve_ms)
+            self.held += sp.status.value == "held"
+            self.world.hold(psi_h_rad=sp.desired_heading_rad, u_h_mps=sp.desired_speed_mps)
         if tt is not None:
-            world.hold(est_x_m=tt.x_m, est_y_m=tt.y_m, est_course_rad=tt.course_rad,
-                       est_speed_mps=tt.speed_mps)
+            self.world.hold(est_x_m=tt.x_m, est_y_m=tt.y_m, est_course_rad=tt.course_rad,
+                            est_speed_mps=tt.speed_mps)
 
-    daemon.core.step_listeners.append(on_step)
-    for listener in getattr(args, "step_listeners", []):
-        daemon.core.step_listeners.append(listener)
-    operator = _Operator(daemon, world.plant.n_rps)
+
+async def _run(args: argparse.Namespace, sc: Any, world: Any, daemon: Daemon,
+               operator: _Operator) -> int:
+    """The daemon, the operator, the daemon-side faults (and a progress bar on a terminal)
+    beside the World until the scenario ends; then stop the daemon and return its status."""
     daemon_faults = _DaemonFaults(daemon, sc.faults)
-    wall0 = time.perf_counter()
     progress = _Progress(sc.duration_s) if sys.stderr.isatty() and not args.json else None
     async with asyncio.TaskGroup() as tg:
         d_task = tg.create_task(daemon.run(install_signals=args.realtime), name="daemon")
@@ -264,10 +298,7 @@ async def simulate(args: argparse.Namespace, run_dir: Path) -> dict[str, Any]:
             task.cancel()
         if progress is not None:
             progress.done()
-    wall_s = time.perf_counter() - wall0
-    result = world.result(controller, step_ms=step_ms, held_steps=held[0])
-    return {"scenario": sc, "result": result, "rc": rc, "wall_s": wall_s,
-            "follow_t_s": operator.follow_t_s, "world": world, "daemon": daemon}
+    return rc
 
 
 def _number(text: str) -> float | int:
