@@ -25,7 +25,7 @@ from typing import Any
 from autopilot import eventlog
 from autopilot.config import Config, ConfigError, load_config, param_defaults
 from autopilot.gcs import GcsLink
-from autopilot.params import ParamStore, atomic_write
+from autopilot.params import ParamStore
 from autopilot.vehicle import VehicleCore
 from drivers.gnss import GnssDecoder
 from drivers.messages import ActuatorFeedback
@@ -202,7 +202,7 @@ class Daemon:
                 "prearm": self.core.prearm_failures(),
             }
             with contextlib.suppress(OSError):
-                atomic_write(path, json.dumps(status).encode())
+                replace_file(path, json.dumps(status).encode())
 
     # ---- lifetime -----------------------------------------------------------------------------
     def request_stop(self) -> None:
@@ -298,6 +298,24 @@ def main(args: argparse.Namespace) -> int:
     log_dir = Path(args.log_dir) if args.log_dir else None
     daemon = Daemon(cfg, log_dir=log_dir)
     return asyncio.run(daemon.run())
+
+
+def replace_file(path: Path, data: bytes) -> None:
+    """Replace ``path`` atomically (temporary file, rename) without fsync.
+
+    For the status file: a reader never sees half of it, and after a power cut it is
+    rewritten within a second, so flushing it to the medium each second would only wear the
+    boat's SD card (and cost ~10 ms a write). Parameters and keys use atomic_write, which
+    fsyncs.
+    """
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
 
 
 def health_main(args: argparse.Namespace) -> int:
