@@ -5,7 +5,9 @@ the rotation below is injected. Reported: simulated hours, wall time, resident m
 end of the first hour and at the end, every event the daemon announced against what the
 (rotated) event log holds, the rotated log files, and whether any task died.
 Pass criteria (issue 8): no task dies, memory grows ≤ 10% after warm-up, logs rotate, the
-event log loses no event. Run: .venv/bin/python benchmarks/soak.py [--hours H]
+event log loses no event. Speed (issue 14): 24 h in ≤ 10 min wall, quiet-equivalent (wall ×
+2.41 / the yardstick ms, measured before and after the run). Run:
+.venv/bin/python benchmarks/soak.py [--hours H]
 (also `make test-slow`, through tests/test_soak.py with a shorter run).
 """
 
@@ -24,6 +26,11 @@ from typing import Any
 from autopilot.sim import simulate
 from autopilot.vtime import VirtualTimeEventLoop
 from sitl.scenario import FaultSpec, load_scenario
+
+try:  # imported as benchmarks.soak (tests), or run as a script from benchmarks/
+    from benchmarks.bench_sim import QUIET_YARDSTICK_MS, find_yardstick, yardstick_ms
+except ModuleNotFoundError:
+    from bench_sim import QUIET_YARDSTICK_MS, find_yardstick, yardstick_ms  # type: ignore
 
 ROTATION = ("target_silent", "gnss_both_lost", "actuator_link_lost", "gnss_degrade",
             "rudder_stuck", "controller_fault", "gnss_jump", "actuator_corrupt")
@@ -89,9 +96,17 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--hours", type=float, default=24.0)
     p.add_argument("--out", default=None)
+    p.add_argument("--yardstick", default=None, help="path of shared/bench/yardstick.py")
     args = p.parse_args()
     out_dir = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="soak-"))
+    ystick = find_yardstick(args.yardstick)
+    y0 = yardstick_ms(ystick)
     report = soak(args.hours, out_dir)
+    y1 = yardstick_ms(ystick)
+    if y0 is not None and y1 is not None:  # target (issue 14): 24 h in ≤ 10 min quiet-equivalent
+        report["yardstick_ms"] = round((y0 + y1) / 2.0, 3)
+        report["wall_s_quiet_equivalent"] = round(
+            report["wall_s"] * QUIET_YARDSTICK_MS / report["yardstick_ms"], 1)
     print(json.dumps(report, indent=2))
     ok = (report["tasks_died"] == 0 and report["rc"] == 0 and report["rss_growth"] <= 0.10
           and report["log_files"] > 1 and report["events_in_log"] == report["events_announced"])
