@@ -49,6 +49,7 @@ def test_the_origin_maps_to_zero_and_north_is_north() -> None:
     plane = TangentPlane(50.78, -1.30, 3.0)
     assert plane.to_ned(50.78, -1.30, 3.0) == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)
     lat, lon, alt = plane.to_geodetic(1000.0, 0.0, 0.0)
+    assert alt == pytest.approx(3.0 + 1000.0**2 / (2 * 6.37e6), abs=0.005)  # d²/2R above
     assert lat > 50.78 and lon == pytest.approx(-1.30, abs=1e-9)
     # 1 km north is 1/111.2 km of a degree of latitude here (WGS-84 meridian arc).
     assert (lat - 50.78) * 111_240.0 == pytest.approx(1000.0, rel=2e-3)
