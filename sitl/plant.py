@@ -10,18 +10,19 @@ those actual values held over the step.
 Devices sample the plant between steps: `state_at(t)` carries the last step's state to
 ``t`` along its velocity and yaw rate (|t − t_step| ≤ one step), and `antenna(xy, t)` gives
 an antenna's NED position and velocity (lever arm rotated by ψ, plus ω × arm) and its
-latitude/longitude (pymap3d).
+latitude/longitude (drivers.geodesy: pymap3d's formulas on floats).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import pymap3d
 from numpy.typing import NDArray
 
+from drivers.geodesy import TangentPlane
 from mpc.environment import CALM, Environment
 from mpc.integrate import IntegrationStepError, rk4_step
 from mpc.vessel import Vessel
@@ -89,8 +90,10 @@ class Plant:
         self.delta_rad = float(delta_rad)
         """Actual rudder angle (rad, + starboard): the board emulator sets it."""
         self.origin = (float(origin[0]), float(origin[1]), float(origin[2]))
+        self._plane = TangentPlane(*self.origin)
         self.t_s = float(t0_s)
         """Simulation time of ``state``."""
+        self._shaft_power: Callable[..., float] | None = None
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, trajectory: TargetTrajectory | None = None, *,
@@ -110,7 +113,7 @@ class Plant:
         """Advance ``dt_s`` with the actual n and δ held (RK4 on the MMG model)."""
         new = np.asarray(rk4_step(self.state, self.n_rps, self.delta_rad, dt_s, self.vessel,
                                   self.env), dtype=float)
-        if not np.all(np.isfinite(new)):
+        if not all(map(math.isfinite, new.tolist())):
             raise IntegrationStepError(
                 f"plant state diverged at t = {self.t_s + dt_s:g} s (vessel "
                 f"{self.vessel.name!r}, dt_s = {dt_s:g} s)")
@@ -119,15 +122,18 @@ class Plant:
 
     def shaft_power_w(self) -> float:
         """Shaft power now (the evaluator's definition, for the energy metric)."""
-        from sitl.evaluate import _shaft_power  # lazily: evaluate pulls in the controllers
+        power = self._shaft_power
+        if power is None:  # imported on first use: sitl.evaluate pulls in the controllers
+            from sitl.evaluate import _shaft_power
 
-        return _shaft_power(self.vessel, self.env, self.state, self.n_rps)
+            power = self._shaft_power = _shaft_power
+        return power(self.vessel, self.env, self.state, self.n_rps)
 
     # ---- sampling ----------------------------------------------------------------------
 
     def state_at(self, t_s: float) -> tuple[float, float, float, float, float, float]:
         """(u, v, r, x, y, ψ) carried from the last step to ``t_s`` along velocity and r."""
-        u, v, r, x, y, psi = (float(s) for s in self.state)
+        u, v, r, x, y, psi = self.state.tolist()
         dt = t_s - self.t_s
         if dt != 0.0:
             c, s = math.cos(psi), math.sin(psi)
@@ -160,13 +166,11 @@ class Plant:
 
     def to_geodetic(self, x_m: float, y_m: float, down_m: float = 0.0) -> tuple[float, ...]:
         """(lat°, lon°, alt m) of a NED point on this plant's tangent plane."""
-        lat, lon, alt = pymap3d.ned2geodetic(x_m, y_m, down_m, *self.origin)
-        return float(lat), float(lon), float(alt)
+        return self._plane.to_geodetic(float(x_m), float(y_m), float(down_m))
 
     def from_geodetic(self, lat_deg: float, lon_deg: float,
                       alt_m: float | None = None) -> tuple[float, float, float]:
         """NED (x, y, down) of a geodetic point on this plant's tangent plane."""
         alt = self.origin[2] if alt_m is None else alt_m
-        n, e, d = pymap3d.geodetic2ned(lat_deg, lon_deg, alt, *self.origin)
-        return float(n), float(e), float(d)
+        return self._plane.to_ned(float(lat_deg), float(lon_deg), float(alt))
 
