@@ -175,7 +175,7 @@ class _DaemonFaults:
                     self._break(ctrl, now)
                 else:
                     self._mend(ctrl)
-                core._params_dirty = False
+                core.keep_controller_params()
                 broken = fail
             await asyncio.sleep(0.5)
 
@@ -249,9 +249,8 @@ def _set_parameters(daemon: Daemon, sc: Any, overrides: dict[str, Any],
         ok, why = daemon.params.set(name.strip(), _number(value))
         if not ok:
             raise ValueError(f"--param {item}: {why}")
-    daemon.core._overrides.update({k: v for k, v in overrides.items()
-                                   if k not in _PARAM_OF_OVERRIDE})
-    daemon.core._params_dirty = True
+    daemon.core.set_controller_overrides({k: v for k, v in overrides.items()
+                                          if k not in _PARAM_OF_OVERRIDE})
 
 
 class _StepRecorder:

@@ -316,6 +316,17 @@ class VehicleCore:
             self._set_mode(self._modes[ModeNumber.HOLD], "DO_FOLLOW 0")
         return True, ""
 
+    def set_controller_overrides(self, overrides: dict[str, Any]) -> None:
+        """Controller settings no parameter declares (a scenario's, in `autopilot sim`): they
+        sit under the MPC_* parameters and take effect at the next controller step."""
+        self._overrides.update(overrides)
+        self._params_dirty = True
+
+    def keep_controller_params(self) -> None:
+        """Take the controller's params as they stand as current: the next step does not
+        rebuild them from the parameters (the simulator's controller-fault injector)."""
+        self._params_dirty = False
+
     def set_speed_limit(self, speed_mps: float) -> tuple[bool, str]:
         """DO_CHANGE_SPEED: cap the speed the guidance may ask for."""
         if not (math.isfinite(speed_mps) and speed_mps > 0.0):
