@@ -39,6 +39,20 @@ PENDING_MAX = 2000
 RETRY_S = 5.0
 
 
+def rotate_generations(path: Path, keep: int) -> None:
+    """Shift a log file's generations: path → path.1 → … → path.<keep>, the oldest dropped
+    (with keep 0 the file itself is removed). The caller has closed the file."""
+    for i in range(keep - 1, 0, -1):
+        src = path.with_name(f"{path.name}.{i}")
+        if src.exists():
+            os.replace(src, path.with_name(f"{path.name}.{i + 1}"))
+    if path.exists():
+        if keep:
+            os.replace(path, path.with_name(f"{path.name}.1"))
+        else:
+            os.unlink(path)
+
+
 class SafeFileHandler(logging.Handler):
     """JSON lines to ``path``, rotated at ``max_bytes`` with ``keep`` old files; never raises.
 
@@ -78,12 +92,7 @@ class SafeFileHandler(logging.Handler):
         assert self._fd is not None
         os.close(self._fd)
         self._fd = None
-        for i in range(self.keep - 1, 0, -1):
-            src = self.path.with_name(f"{self.path.name}.{i}")
-            if src.exists():
-                os.replace(src, self.path.with_name(f"{self.path.name}.{i + 1}"))
-        if self.path.exists():
-            os.replace(self.path, self.path.with_name(f"{self.path.name}.1"))
+        rotate_generations(self.path, self.keep)
         self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
 
     def _write_line(self, line: bytes) -> bool:

@@ -23,6 +23,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from autopilot.eventlog import rotate_generations
 from autopilot.gcs import dialect as mavlink
 
 NEVER_LOGGED: frozenset[int] = frozenset({mavlink.MAVLINK_MSG_ID_SETUP_SIGNING})
@@ -102,14 +103,7 @@ class TlogWriter:
         assert self._fd is not None
         os.close(self._fd)
         self._fd = None
-        for i in range(self.keep - 1, 0, -1):
-            src = self.path.with_name(f"{self.path.name}.{i}")
-            if src.exists():
-                os.replace(src, self.path.with_name(f"{self.path.name}.{i + 1}"))
-        if self.keep:
-            os.replace(self.path, self.path.with_name(f"{self.path.name}.1"))
-        else:
-            os.unlink(self.path)
+        rotate_generations(self.path, self.keep)
         self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
 
     def write(self, packet: bytes, inbound: bool = False) -> None:
