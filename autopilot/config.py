@@ -299,7 +299,8 @@ def _check_value(key: str, value: Any, typ: Any, meta: dict[str, Any], problems:
     return value
 
 
-def _build(cls: type, table: Any, prefix: str, problems: list[str], where: str = "config") -> Any:
+def build_section(cls: type, table: Any, prefix: str, problems: list[str],
+                  where: str = "config") -> Any:
     """Build a config dataclass from a TOML table, collecting every problem.
 
     `where` names the file, for a problem about the top-level table itself.
@@ -321,7 +322,7 @@ def _build(cls: type, table: Any, prefix: str, problems: list[str], where: str =
             kwargs[key] = _check_params(value, problems)
             continue
         if isinstance(typ, type) and hasattr(typ, "__dataclass_fields__"):
-            kwargs[key] = _build(typ, value, dotted, problems)
+            kwargs[key] = build_section(typ, value, dotted, problems)
             continue
         checked = _check_value(dotted, value, typ, dict(known[key].metadata), problems)
         if checked is not None:
@@ -634,7 +635,7 @@ def parse_config(text: str, source: Path | None = None) -> Config:
     except ValueError as exc:  # TOMLDecodeError, or an integer of over 4300 digits
         raise ConfigError([f"{name}: not valid TOML ({exc})"]) from None
     problems: list[str] = []
-    cfg = _build(Config, table, "", problems, name)
+    cfg = build_section(Config, table, "", problems, name)
     cfg = Config(**{f.name: getattr(cfg, f.name) for f in fields(Config) if f.name != "source"},
                  source=source)
     if not problems:

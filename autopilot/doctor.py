@@ -224,11 +224,11 @@ def check_config(path: str) -> tuple[Config | None, Check]:
 
 def _lenient(path: str) -> Config | None:
     """The config with its bad keys at their defaults (None if it is not TOML at all)."""
-    from autopilot.config import _build
+    from autopilot.config import build_section
 
     try:
         table = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-        cfg: Config = _build(Config, table, "", [])
+        cfg: Config = build_section(Config, table, "", [])
     except (OSError, ValueError, TypeError):
         return None
     return replace(cfg, source=Path(path).resolve())

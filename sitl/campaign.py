@@ -257,9 +257,9 @@ def parse_spec(data: Mapping[str, Any], src: str = "<spec>") -> CampaignSpec:
 
 def _near_spec(src: str, ref: str) -> str:
     """A scenario path relative to the spec file's folder, when it is not one from here."""
-    from sitl.scenario import _suite_member
+    from sitl.scenario import suite_member
 
-    if Path(ref).exists() or _suite_member(ref) is not None or Path(ref).is_absolute():
+    if Path(ref).exists() or suite_member(ref) is not None or Path(ref).is_absolute():
         return ref
     beside = Path(src).parent / ref
     return str(beside) if src != "<spec>" and beside.exists() else ref
@@ -293,10 +293,10 @@ def scenario_document(ref: str) -> tuple[dict[str, Any], str]:
     """A scenario's TOML document (vessel file paths made absolute) and its source label."""
     from importlib import resources
 
-    from sitl.scenario import _suite_member, resolve_vessel_path
+    from sitl.scenario import resolve_vessel_path, suite_member
 
     path = Path(ref)
-    member = None if path.exists() else _suite_member(ref)
+    member = None if path.exists() else suite_member(ref)
     if member is not None:
         raw, src = member.read_bytes(), f"{ref}.toml"
     elif path.suffix == ".toml" or path.exists() or "/" in ref:

@@ -24,12 +24,10 @@ from mpc.guidance import in_zone, optimal_distance, stern_angle
 from mpc.target_filter import TargetFilter, TargetFilterParams
 from mpc.types import Controller, OwnShip, StepStatus
 from sitl.metrics import compute_metrics
+from sitl.plant import scenario_environment, scenario_vessels, shaft_power_w
 from sitl.scenario import (
     Scenario,
-    ScenarioError,
     load_scenario,
-    perturb_vessel,
-    resolve_vessel_path,
     with_overrides,
 )
 from sitl.target import TargetSensor, TargetTrajectory
@@ -62,48 +60,12 @@ class RunResult:
     notes: list[str] = field(default_factory=list)
 
 
-def _vessels(scenario: Scenario) -> tuple[Any, Any]:
-    """The controller's vessel and the plant's (perturbed) vessel."""
-    from mpc.vessel import VesselFileError, load_vessel
-
-    out = []
-    for key, name in (("controller", scenario.vessel.controller),
-                      ("plant", scenario.vessel.plant)):
-        try:
-            out.append(load_vessel(resolve_vessel_path(scenario.source, name)))
-        except VesselFileError as exc:
-            raise ScenarioError(f"scenario {scenario.source}: [vessel] {key}: {exc}") from None
-    return out[0], perturb_vessel(out[1], scenario.vessel.plant_perturb)
-
-
-def _environment(scenario: Scenario) -> Any:
-    from mpc.environment import Environment
-
-    e = scenario.environment
-    return Environment(e.wind_speed_mps, e.wind_from_rad, e.current_speed_mps, e.current_to_rad)
-
-
 def _filter_params(scenario: Scenario) -> TargetFilterParams:
     """The target filter's noise model, matched to the scenario's source."""
     s = scenario.target_source
     pos = math.hypot(s.position_sigma_m, s.range_sigma_m)
     return TargetFilterParams(pos_std_m=max(pos, 0.01), vel_std_mps=max(s.velocity_sigma_mps,
                                                                         0.01))
-
-
-def _shaft_power(vessel: Any, env: Any, state: NDArray[np.float64], n: float) -> float:
-    """Shaft power 2π n Q (all propellers) if K_Q is known, else thrust × speed through water."""
-    from mpc.mmg import propeller_thrust_torque
-
-    u, v, r, psi = float(state[0]), float(state[1]), float(state[2]), float(state[5])
-    if env.current_speed_mps != 0.0:  # the propeller works on the velocity through the water
-        cn, ce = env.current_ne_mps()
-        u -= cn * math.cos(psi) + ce * math.sin(psi)
-        v -= -cn * math.sin(psi) + ce * math.cos(psi)
-    thrust, torque = propeller_thrust_torque(u, v, r, n, vessel)
-    if torque is not None:
-        return 2.0 * math.pi * n * float(torque)
-    return float(thrust) * max(u, 0.0)
 
 
 def run_scenario(
@@ -115,8 +77,8 @@ def run_scenario(
     sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
     sc = with_overrides(sc, seed=seed, duration_s=duration_s)
     wall0 = time.perf_counter()
-    v_ctrl, v_plant = _vessels(sc)
-    env = _environment(sc)
+    v_ctrl, v_plant = scenario_vessels(sc)
+    env = scenario_environment(sc)
     if controller_obj is None:
         kwargs = {**sc.overrides_for(controller), **overrides}
         if controller == "pid":
@@ -216,7 +178,7 @@ def _simulate(sc: Scenario, name: str, ctrl: Controller, v_ctrl: Any, v_plant: A
                 est = (track.x_m, track.y_m, track.course_rad, track.speed_mps)
 
         _record(cols, k, t, state, n_act, delta_act, cmd_n, cmd_delta, est,
-                sp_psi_h, sp_u_h, _shaft_power(v_plant, env, state, n_act))
+                sp_psi_h, sp_u_h, shaft_power_w(v_plant, env, state, n_act))
         if k == n_steps:
             break
         n_act, delta_act = step_actuators(cmd_n, cmd_delta, n_act, delta_act, dt, v_plant)
@@ -227,7 +189,7 @@ def _simulate(sc: Scenario, name: str, ctrl: Controller, v_ctrl: Any, v_plant: A
     for key, col in zip(("tgt_x_m", "tgt_y_m", "tgt_course_rad", "tgt_speed_mps"), tgt,
                         strict=False):
         cols[key][:] = col
-    _geometry(cols, sc)
+    add_geometry(cols, sc)
     wall = time.perf_counter() - wall0
     steps = step_ms[:k_ctrl]
     metrics = compute_metrics(cols, sc.zone, step_ms=steps, wall_s=wall, held_steps=held)
@@ -256,7 +218,7 @@ def _record(cols: dict[str, NDArray[np.float64]], k: int, t: float, state: NDArr
     cols["shaft_power_w"][k] = power
 
 
-def _geometry(cols: dict[str, NDArray[np.float64]], sc: Scenario) -> None:
+def add_geometry(cols: dict[str, NDArray[np.float64]], sc: Scenario) -> None:
     """Truth range, stern angle, d_opt and in-zone flag, vectorised over the run."""
     dx = cols["tgt_x_m"] - cols["x_m"]
     dy = cols["tgt_y_m"] - cols["y_m"]

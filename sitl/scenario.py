@@ -667,7 +667,7 @@ def suite_scenarios(suite: str) -> list[str]:
     return sorted(f"{suite}/{p.name[:-5]}" for p in resource.iterdir() if p.name.endswith(".toml"))
 
 
-def _suite_member(text_name: str) -> Any:
+def suite_member(text_name: str) -> Any:
     """The resource of ``SUITE/NAME`` when it names a scenario of a built-in suite, else None."""
     suite, sep, name = text_name.partition("/")
     if not sep or "/" in name or not suite or not name or name.endswith(".toml"):
@@ -680,7 +680,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     """Load a built-in scenario by name (``NAME`` or ``SUITE/NAME``), or a file by path."""
     text_name = str(name_or_path)
     path = Path(text_name)
-    member = None if path.exists() else _suite_member(text_name)
+    member = None if path.exists() else suite_member(text_name)
     is_path = member is None and (path.suffix == ".toml" or path.exists() or "/" in text_name)
     if member is not None:
         src = f"{text_name}.toml"

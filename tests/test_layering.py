@@ -189,3 +189,20 @@ def test_test_modules_share_builders_only_through_helpers() -> None:
     flat = sorted(p.name for p in tests.glob("test_*.py") if p.name != "test_layering.py")
     assert not breaches, breaches
     assert not flat, f"test files outside a package folder: {flat}"
+
+
+def test_no_module_imports_another_modules_private_names() -> None:
+    """Across mpc/, drivers/, autopilot/ and sitl/, `from x import _name` never reaches into
+    another module's private state: what is shared is public."""
+    breaches = []
+    for pkg in RULES:
+        for path in sorted((REPO / pkg).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+                if (isinstance(node, ast.ImportFrom) and node.module
+                        and node.module.split(".")[0] in RULES):
+                    private = [a.name for a in node.names
+                               if a.name.startswith("_") and not a.name.startswith("__")]
+                    if private:
+                        rel = path.relative_to(REPO).as_posix()
+                        breaches.append(f"{rel} imports {node.module}.{', '.join(private)}")
+    assert not breaches, breaches
