@@ -190,6 +190,12 @@ def test_missing_devices_start_report_retry_and_refuse_to_arm(tmp_path: Path) ->
     async def main() -> tuple[int, tuple[bool, str]]:
         task = asyncio.create_task(daemon.run(install_signals=False))
         await asyncio.sleep(30.0)
+        # A failed open of a serial device runs in a thread while virtual time moves on, so
+        # on a loaded machine fewer retries fit in the first 30 s: wait (bounded) for them.
+        deadline = asyncio.get_running_loop().time() + 120.0
+        while (any(link.open_failures < 3 for link in daemon.links.values())
+               and asyncio.get_running_loop().time() < deadline):
+            await asyncio.sleep(1.0)
         refusal = daemon.core.request_arm(True, force=False)
         daemon.request_stop()
         return await task, refusal
