@@ -25,3 +25,14 @@ def _signed_packet(client: GcsClient, msg: Any, timestamp: int) -> bytes:
 def _arm_msg(client: GcsClient, arm: int) -> Any:
     return client.mav.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, arm,
                                           0, 0, 0, 0, 0, 0)
+
+
+def assert_replay_denied(link: Any, recorded: bytes) -> None:
+    """A stranger on `link` (a LinkThread) replays a recorded signed ARM: DENIED, not armed."""
+    attacker = GcsClient(link.port)
+    try:
+        attacker.conn.write(recorded)
+        assert _ack(attacker, mavlink.MAV_CMD_COMPONENT_ARM_DISARM) == mavlink.MAV_RESULT_DENIED
+        assert not link.vehicle.armed
+    finally:
+        attacker.close()

@@ -38,7 +38,7 @@ from autopilot.gcs.signing import TICKS_PER_S
 from autopilot.gcs.vehicle import MODE_FOLLOW, MODE_HOLD
 from autopilot.params import PARAMS
 from tests.helpers.gcs import GcsClient, LinkThread, mavlink, read_tlog
-from tests.helpers.signing import KEY, _ack, _arm_msg, _signed_packet
+from tests.helpers.signing import KEY, _ack, _arm_msg, _signed_packet, assert_replay_denied
 
 WRONG_KEY = hashlib.sha256(b"test_security_signing: an attacker's guess").digest()
 OFFERED_KEY = hashlib.sha256(b"test_security_signing: a key offered by SETUP_SIGNING").digest()
@@ -269,14 +269,7 @@ def test_a_packet_recorded_before_a_reboot_is_refused_after_it(
         assert _ack(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM) == mavlink.MAV_RESULT_ACCEPTED
         gcs.close()
     with LinkThread(signing_key_path=key_file, wall_clock=lambda: now + 120.0) as second:
-        attacker = GcsClient(second.port)
-        try:
-            attacker.conn.write(recorded)
-            assert _ack(attacker, mavlink.MAV_CMD_COMPONENT_ARM_DISARM) == \
-                mavlink.MAV_RESULT_DENIED
-            assert not second.vehicle.armed
-        finally:
-            attacker.close()
+        assert_replay_denied(second, recorded)
 
 
 @pytest.mark.parametrize("kind", ["unsigned", "wrong_key"])

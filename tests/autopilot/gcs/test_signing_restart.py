@@ -16,7 +16,7 @@ import pytest
 
 from autopilot.gcs.signing import PERSIST_INTERVAL_S, Signing
 from tests.helpers.gcs import GcsClient, LinkThread, mavlink
-from tests.helpers.signing import KEY, _ack, _arm_msg, _signed_packet
+from tests.helpers.signing import KEY, _ack, _arm_msg, _signed_packet, assert_replay_denied
 
 
 @pytest.fixture
@@ -47,14 +47,7 @@ def test_arm_recorded_27_s_before_a_restart_is_refused_after_it(
     streams = json.loads(on_disk_at_ack)["streams"]
     assert [4, 255, 190] in [s[:3] for s in streams]
     with LinkThread(signing_key_path=key_file, wall_clock=lambda: now + 27.0) as second:
-        attacker = GcsClient(second.port)
-        try:
-            attacker.conn.write(recorded)
-            assert _ack(attacker, mavlink.MAV_CMD_COMPONENT_ARM_DISARM) == \
-                mavlink.MAV_RESULT_DENIED
-            assert not second.vehicle.armed
-        finally:
-            attacker.close()
+        assert_replay_denied(second, recorded)
 
 
 def test_the_operator_goes_on_after_the_restart(tmp_path: Path, key_file: Path) -> None:
