@@ -24,7 +24,7 @@ from mpc.guidance import in_zone, optimal_distance, stern_angle
 from mpc.target_filter import TargetFilter, TargetFilterParams
 from mpc.types import Controller, OwnShip, StepStatus
 from sitl.metrics import compute_metrics
-from sitl.plant import scenario_environment, scenario_vessels, shaft_power_w
+from sitl.plant import scenario_environment, scenario_vessels
 from sitl.scenario import (
     Scenario,
     load_scenario,
@@ -91,114 +91,147 @@ def run_scenario(
 
 def _simulate(sc: Scenario, name: str, ctrl: Controller, v_ctrl: Any, v_plant: Any, env: Any,
               wall0: float) -> RunResult:
-    """The closed loop itself (see the module docstring)."""
-    from mpc.actuators import step_actuators
-    from mpc.integrate import rk4_step
-    from sitl.plant import start_state
+    """The closed loop itself (see the module docstring): at each plant step the target's due
+    fixes reach the filter, the controller steps at its period, the row is recorded and the
+    plant (actuators, then the MMG model) advances."""
+    loop = _Loop(sc, ctrl, v_plant, env)
+    for k in range(loop.n_steps + 1):
+        t = k * loop.dt
+        loop.feed_target(t)
+        if k % loop.per_ctrl == 0 and k < loop.n_steps:
+            loop.control(k, t)
+        loop.record(k, t)
+        if k == loop.n_steps:
+            break
+        loop.advance()
+    return loop.result(sc, name, wall0)
 
-    ss = np.random.SeedSequence(sc.seed)
-    rng_gnss, rng_target = (np.random.Generator(np.random.PCG64(s)) for s in ss.spawn(2))
-    dt = sc.dt_s
-    n_steps = round(sc.duration_s / dt)
-    per_ctrl = round(sc.control_period_s / dt)
-    trajectory = TargetTrajectory(sc.target, sc.duration_s + sc.control_period_s)
-    # Fixes from before t = 0: the target is already tracked when the controller engages.
-    sensor = TargetSensor(sc.target_source, trajectory, rng_target,
-                          start_s=-sc.target_source.warmup_s)
-    tfilter = TargetFilter(_filter_params(sc))
 
-    # Start: placed relative to the target (angle off its stern, + to its port side).
-    state, n_act = start_state(sc, v_plant, trajectory)
-    delta_act = 0.0
+class _Loop:
+    """The evaluator's closed loop: the plant, the target sensor and filter, the controller's
+    latest command, and the recorded columns."""
 
-    cols = {k: np.full(n_steps + 1, np.nan) for k in SERIES_KEYS}
-    n_ctrl = n_steps // per_ctrl + 1
-    step_ms = np.empty(n_ctrl)
-    k_ctrl = 0
-    held = 0
-    cmd_n, cmd_delta = n_act, delta_act
-    sp_psi_h = sp_u_h = math.nan
-    est = (math.nan, math.nan, math.nan, math.nan)
-    gn = sc.gnss
-    gnss_period = 1.0 / gn.rate_hz
-    silent = [(f.time_s, f.time_s + f.duration_s) for f in sc.faults if f.kind in _SILENT_KINDS]
+    def __init__(self, sc: Scenario, ctrl: Controller, v_plant: Any, env: Any) -> None:
+        from sitl.plant import Plant, start_state
 
-    for k in range(n_steps + 1):
-        t = k * dt
-        u, v, r, x, y, psi = state.tolist()
-        # Target fixes due by now go into the filter (radar sees from own ship's position).
-        for t_fix in sensor.due(t):
-            if any(a <= t_fix < b for a, b in silent):  # a target_silent fault: no fix
+        ss = np.random.SeedSequence(sc.seed)
+        self.rng_gnss, rng_target = (np.random.Generator(np.random.PCG64(s))
+                                     for s in ss.spawn(2))
+        self.sc, self.ctrl = sc, ctrl
+        self.dt = sc.dt_s
+        self.n_steps = round(sc.duration_s / self.dt)
+        self.per_ctrl = round(sc.control_period_s / self.dt)
+        self.trajectory = TargetTrajectory(sc.target, sc.duration_s + sc.control_period_s)
+        # Fixes from before t = 0: the target is already tracked when the controller engages.
+        self.sensor = TargetSensor(sc.target_source, self.trajectory, rng_target,
+                                   start_s=-sc.target_source.warmup_s)
+        self.tfilter = TargetFilter(_filter_params(sc))
+        # Start: placed relative to the target (angle off its stern, + to its port side).
+        state, n0 = start_state(sc, v_plant, self.trajectory)
+        self.plant = Plant(v_plant, env, state0=state, n_rps=n0, delta_rad=0.0)
+        self.cols = {k: np.full(self.n_steps + 1, np.nan) for k in SERIES_KEYS}
+        self.step_ms = np.empty(self.n_steps // self.per_ctrl + 1)
+        self.k_ctrl = 0
+        self.held = 0
+        self.cmd_n, self.cmd_delta = n0, 0.0
+        self.sp_psi_h = self.sp_u_h = math.nan
+        self.est = (math.nan, math.nan, math.nan, math.nan)
+        self.gnss_period = 1.0 / sc.gnss.rate_hz
+        self.silent = [(f.time_s, f.time_s + f.duration_s) for f in sc.faults
+                       if f.kind in _SILENT_KINDS]
+
+    def feed_target(self, t: float) -> None:
+        """Target fixes due by now go into the filter (radar sees from own ship's position)."""
+        u, v, _, x, y, psi = self.plant.state.tolist()
+        src = self.sc.target_source
+        for t_fix in self.sensor.due(t):
+            if any(a <= t_fix < b for a, b in self.silent):  # a target_silent fault: no fix
                 continue
             # Own ship at the fix time (straight-line back-extrapolation; exact at t_fix = t).
             ox = x + (t_fix - t) * (u * math.cos(psi) - v * math.sin(psi))
             oy = y + (t_fix - t) * (u * math.sin(psi) + v * math.cos(psi))
-            fix = sensor.observe(t_fix, ox, oy)
+            fix = self.sensor.observe(t_fix, ox, oy)
             pos_std = None
-            if sc.target_source.bearing_sigma_rad > 0.0:
+            if src.bearing_sigma_rad > 0.0:
                 rng_fix = math.hypot(fix.x_m - ox, fix.y_m - oy)
-                pos_std = math.hypot(sc.target_source.range_sigma_m,
-                                     rng_fix * sc.target_source.bearing_sigma_rad,
-                                     sc.target_source.position_sigma_m)
-            tfilter.update(fix.t_s, fix.x_m, fix.y_m, fix.vel_n_mps, fix.vel_e_mps,
-                           pos_std_m=pos_std)
+                pos_std = math.hypot(src.range_sigma_m, rng_fix * src.bearing_sigma_rad,
+                                     src.position_sigma_m)
+            self.tfilter.update(fix.t_s, fix.x_m, fix.y_m, fix.vel_n_mps, fix.vel_e_mps,
+                                pos_std_m=pos_std)
 
-        if k % per_ctrl == 0 and k < n_steps:
-            track = tfilter.track(t)
-            # GNSS-like own-ship data from the latest epoch at or before t.
-            t_epoch = math.floor(t / gnss_period + 1e-9) * gnss_period
-            j = min(k, round(t_epoch / dt))
-            own_t = (cols["u_mps"][j], cols["v_mps"][j], cols["r_rad_s"][j],
-                     cols["x_m"][j], cols["y_m"][j], cols["psi_rad"][j]) if j < k else (
-                u, v, r, x, y, psi)
-            e = rng_gnss.standard_normal(6)
-            own = OwnShip(
-                t_s=t,
-                x_m=own_t[3] + gn.position_sigma_m * e[0],
-                y_m=own_t[4] + gn.position_sigma_m * e[1],
-                psi_rad=own_t[5] + gn.heading_sigma_rad * e[2],
-                u_mps=own_t[0] + gn.velocity_sigma_mps * e[3],
-                v_mps=own_t[1] + gn.velocity_sigma_mps * e[4],
-                r_rad_s=own_t[2] + gn.yaw_rate_sigma_rad_s * e[5],
-                n_rps=n_act, delta_rad=delta_act,
-            )
-            if k == 0:
-                ctrl.reset(own)
-            if track is not None:
-                t0 = time.perf_counter()
-                sp = ctrl.step(own, track)
-                step_ms[k_ctrl] = (time.perf_counter() - t0) * 1000.0
-                k_ctrl += 1
-                if sp.status is StepStatus.HELD or not (math.isfinite(sp.n_rps)
-                                                        and math.isfinite(sp.delta_rad)):
-                    held += 1
-                if math.isfinite(sp.n_rps) and math.isfinite(sp.delta_rad):
-                    cmd_n, cmd_delta = sp.n_rps, sp.delta_rad
-                sp_psi_h, sp_u_h = sp.desired_heading_rad, sp.desired_speed_mps
-                est = (track.x_m, track.y_m, track.course_rad, track.speed_mps)
+    def own_ship(self, k: int, t: float) -> OwnShip:
+        """GNSS-like own-ship data from the latest epoch at or before t, with its noise."""
+        gn, cols = self.sc.gnss, self.cols
+        t_epoch = math.floor(t / self.gnss_period + 1e-9) * self.gnss_period
+        j = min(k, round(t_epoch / self.dt))
+        own_t = (cols["u_mps"][j], cols["v_mps"][j], cols["r_rad_s"][j],
+                 cols["x_m"][j], cols["y_m"][j], cols["psi_rad"][j]) if j < k else tuple(
+            self.plant.state.tolist())
+        e = self.rng_gnss.standard_normal(6)
+        return OwnShip(
+            t_s=t,
+            x_m=own_t[3] + gn.position_sigma_m * e[0],
+            y_m=own_t[4] + gn.position_sigma_m * e[1],
+            psi_rad=own_t[5] + gn.heading_sigma_rad * e[2],
+            u_mps=own_t[0] + gn.velocity_sigma_mps * e[3],
+            v_mps=own_t[1] + gn.velocity_sigma_mps * e[4],
+            r_rad_s=own_t[2] + gn.yaw_rate_sigma_rad_s * e[5],
+            n_rps=self.plant.n_rps, delta_rad=self.plant.delta_rad,
+        )
 
-        _record(cols, k, t, state, n_act, delta_act, cmd_n, cmd_delta, est,
-                sp_psi_h, sp_u_h, shaft_power_w(v_plant, env, state, n_act))
-        if k == n_steps:
-            break
-        n_act, delta_act = step_actuators(cmd_n, cmd_delta, n_act, delta_act, dt, v_plant)
-        state = np.asarray(rk4_step(state, n_act, delta_act, dt, v_plant, env), dtype=float)
+    def control(self, k: int, t: float) -> None:
+        """One controller step on the filter's track; a non-finite command is not applied."""
+        track = self.tfilter.track(t)
+        own = self.own_ship(k, t)
+        if k == 0:
+            self.ctrl.reset(own)
+        if track is None:
+            return
+        t0 = time.perf_counter()
+        sp = self.ctrl.step(own, track)
+        self.step_ms[self.k_ctrl] = (time.perf_counter() - t0) * 1000.0
+        self.k_ctrl += 1
+        finite = math.isfinite(sp.n_rps) and math.isfinite(sp.delta_rad)
+        if sp.status is StepStatus.HELD or not finite:
+            self.held += 1
+        if finite:
+            self.cmd_n, self.cmd_delta = sp.n_rps, sp.delta_rad
+        self.sp_psi_h, self.sp_u_h = sp.desired_heading_rad, sp.desired_speed_mps
+        self.est = (track.x_m, track.y_m, track.course_rad, track.speed_mps)
 
-    # The target's truth at every row at once (the same values as one state() per row).
-    tgt = trajectory.states(np.arange(n_steps + 1) * dt)
-    for key, col in zip(("tgt_x_m", "tgt_y_m", "tgt_course_rad", "tgt_speed_mps"), tgt,
-                        strict=False):
-        cols[key][:] = col
-    add_geometry(cols, sc)
-    wall = time.perf_counter() - wall0
-    steps = step_ms[:k_ctrl]
-    metrics = compute_metrics(cols, sc.zone, step_ms=steps, wall_s=wall, held_steps=held)
-    notes = []
-    ignored = [f for f in sc.faults if f.kind not in _SILENT_KINDS]
-    if ignored:
-        notes.append(f"{len(ignored)} fault(s) in the scenario were not injected "
-                     "(the evaluator acts only on target_silent)")
-    return RunResult(sc, name, sc.seed, cols, metrics, steps, held, notes)
+    def record(self, k: int, t: float) -> None:
+        """This plant step's row."""
+        p = self.plant
+        _record(self.cols, k, t, p.state, p.n_rps, p.delta_rad, self.cmd_n, self.cmd_delta,
+                self.est, self.sp_psi_h, self.sp_u_h, p.shaft_power_w())
+
+    def advance(self) -> None:
+        """The actuators move towards the command at their rates; the plant steps."""
+        from mpc.actuators import step_actuators
+
+        p = self.plant
+        p.n_rps, p.delta_rad = step_actuators(self.cmd_n, self.cmd_delta, p.n_rps, p.delta_rad,
+                                              self.dt, p.vessel)
+        p.step(self.dt)
+
+    def result(self, sc: Scenario, name: str, wall0: float) -> RunResult:
+        """The target's truth for every row, the geometry, and the metrics."""
+        cols, dt = self.cols, self.dt
+        tgt = self.trajectory.states(np.arange(self.n_steps + 1) * dt)
+        for key, col in zip(("tgt_x_m", "tgt_y_m", "tgt_course_rad", "tgt_speed_mps"), tgt,
+                            strict=False):
+            cols[key][:] = col
+        add_geometry(cols, sc)
+        wall = time.perf_counter() - wall0
+        steps = self.step_ms[:self.k_ctrl]
+        metrics = compute_metrics(cols, sc.zone, step_ms=steps, wall_s=wall,
+                                  held_steps=self.held)
+        notes = []
+        ignored = [f for f in sc.faults if f.kind not in _SILENT_KINDS]
+        if ignored:
+            notes.append(f"{len(ignored)} fault(s) in the scenario were not injected "
+                         "(the evaluator acts only on target_silent)")
+        return RunResult(sc, name, sc.seed, cols, metrics, steps, self.held, notes)
 
 
 def _record(cols: dict[str, NDArray[np.float64]], k: int, t: float, state: NDArray[np.float64],
