@@ -4,7 +4,7 @@ The same formulas as pymap3d (``ned2geodetic``, ``geodetic2ned``: geodetic → E
 ENU rotation at the origin, and You (2000)'s closed-form ECEF → geodetic, eqns. 4a–4c, 7
 and 13), in the same order, on Python floats. pymap3d works on numpy arrays, which costs
 tens of microseconds per scalar call; the simulator's receivers and the daemon's navigator
-convert every fix, so they use this. tests/test_drivers_geodesy.py checks it against pymap3d.
+convert every fix, so they use this. tests/drivers/test_geodesy.py checks it against pymap3d.
 
 You, R.-J. (2000). Transformation of Cartesian to Geodetic Coordinates without Iterations.
 Journal of Surveying Engineering 126(1). doi:10.1061/(ASCE)0733-9453(2000)126:1(1)

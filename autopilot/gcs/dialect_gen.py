@@ -8,7 +8,7 @@ built from ArduPilot's fork of those files, which lacks PROTOCOL_VERSION (300); 
 falls back to MAVLink 1, which cannot be signed, when that message never comes.
 
 Run `python -m autopilot.gcs.dialect_gen` (or `make dialect`) after changing the XML;
-tests/test_gcs_dialect.py checks that the committed module is exactly this output.
+tests/autopilot/gcs/test_dialect.py checks that the committed module is exactly this output.
 """
 
 from __future__ import annotations

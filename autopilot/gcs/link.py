@@ -1,13 +1,13 @@
 """The ground-station link: MAVLink 2 to QGroundControl, MAVProxy, MAVSDK, over UDP/TCP/serial.
 
-The daemon builds one `GcsLink` with its `Vehicle` (autopilot/gcs_vehicle.py), its
+The daemon builds one `GcsLink` with its `Vehicle` (autopilot/gcs/vehicle.py), its
 `ParamStore` and the endpoint strings from config.toml, and runs `await link.run()` in its
 TaskGroup; cancelling that task closes every socket, persists the signing timestamp and
 closes the telemetry log. Everything else happens inside:
 
 - every channel (one per ground station) gets HEARTBEAT at 1 Hz and the telemetry streams at
   the SR_* rates (SET_MESSAGE_INTERVAL changes them for the requesting link);
-- parameters, commands and missions are answered to the sender (gcs_params, gcs_commands);
+- parameters, commands and missions are answered to the sender (gcs.params, gcs.commands);
 - `send_statustext` announces to every ground station (long text chunked per the spec);
 - GLOBAL_POSITION_INT / FOLLOW_TARGET from the followed system go to the vehicle, filtered
   with ArduPilot's FOLL_SYSID semantics (`FollowFilter`);
@@ -490,7 +490,7 @@ class GcsLink:
         self.param_protocol.handle_request_list(ch.send, msg)
 
     def _on_param_set(self, ch: Channel, msg: Message) -> None:
-        """PARAM_SET: applied or refused, the resulting value is broadcast (gcs_params)."""
+        """PARAM_SET: applied or refused, the resulting value is broadcast (gcs.params)."""
         self.param_protocol.handle_set(msg)
 
     def _on_heartbeat(self, ch: Channel, msg: Message) -> None:

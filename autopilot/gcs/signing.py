@@ -59,7 +59,7 @@ UNSIGNED_OK: frozenset[int] = frozenset({
 })
 """Read-only messages accepted unsigned while signing is on. An unsigned HEARTBEAT lets a
 ground station see telemetry but does not count as a ground-station heartbeat (failsafe,
-active GCS); see autopilot/gcs.py."""
+active GCS); see autopilot/gcs/link.py."""
 
 NOT_PERSISTED_FIRST: frozenset[int] = UNSIGNED_OK | frozenset({
     mavlink.MAVLINK_MSG_ID_MANUAL_CONTROL,

@@ -2,7 +2,7 @@
 
 The link is MAVLink on one side and this small, explicit interface on the other. Every
 quantity is SI (m, s, rad, rad/s, rev/s, V) and NaN means "unknown"; degrees and MAVLink
-integer scalings exist only inside autopilot/gcs_streams.py. Every method is synchronous and
+integer scalings exist only inside autopilot/gcs/streams.py. Every method is synchronous and
 called on the event loop's thread; a request returns at once with (ok, reason), and the
 reason is what the operator reads in the ground station's message panel.
 """
