@@ -25,6 +25,8 @@ from typing import Any
 
 import structlog
 
+from autopilot.logfile import CappedAppendFile
+
 LOGGER_ROOTS = ("autopilot", "drivers", "sitl")
 """The packages whose log records go to the event log (and the console)."""
 
@@ -39,20 +41,6 @@ PENDING_MAX = 2000
 RETRY_S = 5.0
 
 
-def rotate_generations(path: Path, keep: int) -> None:
-    """Shift a log file's generations: path → path.1 → … → path.<keep>, the oldest dropped
-    (with keep 0 the file itself is removed). The caller has closed the file."""
-    for i in range(keep - 1, 0, -1):
-        src = path.with_name(f"{path.name}.{i}")
-        if src.exists():
-            os.replace(src, path.with_name(f"{path.name}.{i + 1}"))
-    if path.exists():
-        if keep:
-            os.replace(path, path.with_name(f"{path.name}.1"))
-        else:
-            os.unlink(path)
-
-
 class SafeFileHandler(logging.Handler):
     """JSON lines to ``path``, rotated at ``max_bytes`` with ``keep`` old files; never raises.
 
@@ -62,59 +50,20 @@ class SafeFileHandler(logging.Handler):
     def __init__(self, path: Path, max_bytes: int, keep: int) -> None:
         super().__init__()
         self.path = Path(path)
-        self.max_bytes = max(1, int(max_bytes))
-        self.keep = max(1, int(keep))
-        self._fd: int | None = None
-        self._failed_at = -float("inf")
         self.problem = ""
         self.pending: collections.deque[bytes] = collections.deque()
         self.dropped = 0
         self.written = 0
-        self._open()
-
-    def _open(self) -> bool:
-        try:
-            self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-        except OSError as exc:
-            self._fail(exc)
-            return False
-        return True
+        self._file = CappedAppendFile(self.path, max_bytes, max(1, int(keep)), retry_s=RETRY_S,
+                                      clock=time.monotonic, on_error=self._fail)
+        self._file.open()
 
     def _fail(self, exc: OSError) -> None:
-        self._failed_at = time.monotonic()
-        if self._fd is not None:
-            with contextlib.suppress(OSError):
-                os.close(self._fd)
-            self._fd = None
         self.problem = f"event log {self.path.name}: {exc.strerror or exc}"
-
-    def _rotate(self) -> None:
-        assert self._fd is not None
-        os.close(self._fd)
-        self._fd = None
-        rotate_generations(self.path, self.keep)
-        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
 
     def _write_line(self, line: bytes) -> bool:
         """Append one whole line; on failure undo any part of it and say so."""
-        if self._fd is None and (time.monotonic() - self._failed_at < RETRY_S
-                                 or not self._open()):
-            return False
-        assert self._fd is not None
-        size = -1
-        try:
-            size = os.fstat(self._fd).st_size
-            if size and size + len(line) > self.max_bytes:
-                self._rotate()
-                size = 0
-            n = os.write(self._fd, line)
-            if n != len(line):
-                raise OSError(28, "short write (no space left on device)")
-        except OSError as exc:
-            if size >= 0 and self._fd is not None:
-                with contextlib.suppress(OSError):
-                    os.ftruncate(self._fd, size)  # no torn line
-            self._fail(exc)
+        if not self._file.append(line):
             return False
         self.written += 1
         if not self.pending:
@@ -126,14 +75,14 @@ class SafeFileHandler(logging.Handler):
             if not self._write_line(self.pending[0]):
                 return False
             self.pending.popleft()
-        if self._fd is not None:
+        if self._file.is_open:
             self.problem = ""
         return True
 
     def retry(self) -> None:
         """Write what was kept, if the file takes writes again (called about once a second)."""
         with self.lock or contextlib.nullcontext():
-            if self.pending or self._fd is None:
+            if self.pending or not self._file.is_open:
                 self._flush_pending()
 
     def emit(self, record: logging.LogRecord) -> None:
@@ -157,10 +106,7 @@ class SafeFileHandler(logging.Handler):
         """A last try at what was kept, then close the file."""
         with contextlib.suppress(Exception):
             self.retry()
-        if self._fd is not None:
-            with contextlib.suppress(OSError):
-                os.close(self._fd)
-            self._fd = None
+        self._file.close()
         super().close()
 
 
@@ -270,7 +216,6 @@ _PRIORITY = {logging.DEBUG: 7, logging.INFO: 6, logging.WARNING: 4, logging.ERRO
 
 def _stdout_is_journal() -> bool:
     """True if stdout is the stream systemd connected to the journal ($JOURNAL_STREAM)."""
-    import os
 
     dev, _, ino = os.environ.get("JOURNAL_STREAM", "").partition(":")
     try:

@@ -17,14 +17,13 @@ tried again every `retry_s`.
 from __future__ import annotations
 
 import contextlib
-import os
 import struct
 import time
 from collections.abc import Callable
 from pathlib import Path
 
-from autopilot.eventlog import rotate_generations
 from autopilot.gcs import dialect as mavlink
+from autopilot.logfile import CappedAppendFile
 
 NEVER_LOGGED: frozenset[int] = frozenset({mavlink.MAVLINK_MSG_ID_SETUP_SIGNING})
 
@@ -49,38 +48,21 @@ class TlogWriter:
                  on_problem: Callable[[str], None] | None = None) -> None:
         self.path = Path(path)
         self._wall_clock = wall_clock
-        self.max_bytes = max(1, int(max_bytes))
-        self.keep = max(0, int(keep))
         self.inbound_bytes_per_s = float(inbound_bytes_per_s)
         self._tokens = 4.0 * self.inbound_bytes_per_s
         self._tokens_t: float | None = None
-        self.retry_s = retry_s
         self._on_problem = on_problem
-        self._fd: int | None = None
         self._closed = False
-        self._failed_t = -float("inf")
         self.problem = ""
         self.packets = 0
         self.inbound_skipped = 0
         self.failed_writes = 0
-        self._open()
-
-    def _open(self) -> bool:
-        try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-        except OSError as exc:
-            self._fail(exc)
-            return False
-        return True
+        self._file = CappedAppendFile(self.path, max_bytes, max(0, int(keep)), retry_s=retry_s,
+                                      clock=wall_clock, on_error=self._fail, make_parent=True)
+        self._file.open()
 
     def _fail(self, exc: OSError) -> None:
         self.failed_writes += 1
-        self._failed_t = self._wall_clock()
-        if self._fd is not None:
-            with contextlib.suppress(OSError):
-                os.close(self._fd)
-            self._fd = None
         if not self.problem:
             self.problem = f"tlog {self.path.name}: {exc.strerror or exc}"
             if self._on_problem is not None:
@@ -99,13 +81,6 @@ class TlogWriter:
         self._tokens -= n
         return True
 
-    def _rotate(self) -> None:
-        assert self._fd is not None
-        os.close(self._fd)
-        self._fd = None
-        rotate_generations(self.path, self.keep)
-        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-
     def write(self, packet: bytes, inbound: bool = False) -> None:
         """Record one packet stamped now; never raises (SETUP_SIGNING, non-packets dropped)."""
         if self._closed:
@@ -115,25 +90,8 @@ class TlogWriter:
             return
         if inbound and not self._inbound_allowed(len(packet) + _STAMP.size):
             return
-        if self._fd is None and (self._wall_clock() - self._failed_t < self.retry_s
-                                 or not self._open()):
-            return
-        assert self._fd is not None
         stamp_us = max(0, int(self._wall_clock() * 1_000_000))
-        record = _STAMP.pack(stamp_us) + bytes(packet)
-        size = -1
-        try:
-            size = os.fstat(self._fd).st_size
-            if size and size + len(record) > self.max_bytes:
-                self._rotate()
-                size = 0
-            if os.write(self._fd, record) != len(record):
-                raise OSError(28, "short write (no space left on device)")
-        except OSError as exc:
-            if size >= 0 and self._fd is not None:
-                with contextlib.suppress(OSError):
-                    os.ftruncate(self._fd, size)  # no torn record
-            self._fail(exc)
+        if not self._file.append(_STAMP.pack(stamp_us) + bytes(packet)):
             return
         self.packets += 1
         if self.problem:
@@ -142,10 +100,7 @@ class TlogWriter:
     def close(self) -> None:
         """Close the file; later writes are ignored."""
         self._closed = True
-        if self._fd is not None:
-            with contextlib.suppress(OSError):
-                os.close(self._fd)
-            self._fd = None
+        self._file.close()
 
     def __enter__(self) -> TlogWriter:
         """Context-manager entry: the writer itself."""
