@@ -25,7 +25,7 @@ from typing import Any
 from autopilot import eventlog
 from autopilot.config import Config, ConfigError, config_warnings, load_config, param_defaults
 from autopilot.gcs.link import GcsLink
-from autopilot.params import ParamStore, atomic_write
+from autopilot.params import ParamStore
 from autopilot.sdnotify import Notifier
 from autopilot.vehicle import VehicleCore
 from drivers.gnss import GnssDecoder
@@ -251,7 +251,7 @@ class Daemon:
                 "logging": self.logging_problem() or "ok",
             }
             with contextlib.suppress(OSError):
-                atomic_write(path, json.dumps(status).encode())
+                replace_file(path, json.dumps(status).encode())
 
     # ---- lifetime -----------------------------------------------------------------------------
     def request_stop(self) -> None:
@@ -392,6 +392,24 @@ def main(args: argparse.Namespace) -> int:
     finally:
         if notifier is not None:
             notifier.close()
+
+
+def replace_file(path: Path, data: bytes) -> None:
+    """Replace ``path`` atomically (temporary file, rename) without fsync.
+
+    For the status file: a reader never sees half of it, and after a power cut it is
+    rewritten within a second, so flushing it to the medium each second would only wear the
+    boat's SD card (and cost ~10 ms a write). Parameters and keys use atomic_write, which
+    fsyncs.
+    """
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
 
 
 def health_main(args: argparse.Namespace) -> int:
