@@ -14,7 +14,7 @@ from mpc.integrate import rk4_step
 from mpc.prediction import Horizon, Predictor
 from mpc.vessel import load_vessel
 
-VESSELS = Path(__file__).resolve().parents[1] / "mpc" / "vessels"
+VESSELS = Path(__file__).resolve().parents[2] / "mpc" / "vessels"
 CASES = [
     ("dtmb5415", Environment(), 1.8, 0.2),
     ("dtmb5415", Environment(15.0, 1.5, 2.0, 1.6), -1.0, -0.3),
