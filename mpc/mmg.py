@@ -161,6 +161,11 @@ def _consts(vessel: Vessel) -> _Consts:
     return c
 
 
+def model_constants(vessel: Vessel) -> _Consts:
+    """The vessel's MMG constants, as the model's equations use them (for compiled rollouts)."""
+    return _consts(vessel)
+
+
 def _curve(xp: Any, c: _Consts, u_in: Any, n_abs: Any, q: tuple[float, float, float],
            scale: float) -> Any:
     """scale·(q0 n² + q1 n J' + q2 J'²) for n ≥ 0, J' = nJ = u_in/D clamped to [0, J_max n].

@@ -33,7 +33,7 @@ from numba.extending import overload
 from numpy.typing import NDArray
 
 from mpc.environment import Environment, wind_table
-from mpc.mmg import _consts
+from mpc.mmg import model_constants
 from mpc.vessel import Vessel
 
 __all__ = ["Predictor"]
@@ -257,7 +257,7 @@ def _roll_sens(c, kx, ky, kn, s0, n0, d0, n_moves, d_moves, move_of_step, step_s
 
 
 def _pack(vessel: Vessel, env: Environment) -> NDArray[np.float64]:
-    c = _consts(vessel)
+    c = model_constants(vessel)
     p = np.zeros(_NCONST)
     p[[_L, _M11, _M22, _M23, _M33, _DET, _MXG, _HXL, _HNL]] = (
         c.l, c.m11, c.m22, c.m23, c.m33, c.det_inv, c.m_xg, c.hxl, c.hnl)
