@@ -79,18 +79,20 @@ class BompcParams:
     """Eq. 17: weight on the rudder angle itself, per (δ / δ_max)²."""
     r1_move: float = 10.0
     """Weight on each change of n, per (Δn / n_max)² (move suppression; not the paper's)."""
-    r2_move: float = 2.0
+    r2_move: float = 0.25
     """Weight on each change of δ, per (Δδ / δ_max)² (move suppression; not the paper's)."""
     r1_travel: float = 0.0
     """Weight on each |Δn| / n_max (the propeller's travel, an L1 term; not the paper's)."""
-    r2_travel: float = 0.01
+    r2_travel: float = 0.09
     """Weight on each |Δδ| / δ_max (the rudder's travel, an L1 term; not the paper's)."""
     regime_travel_weight: float = 0.03
     """Ahead/astern plans pay this per n_max of propeller travel (Σ|Δn| over the plan, D20)."""
     regime_hysteresis: float = 0.9
     """A switch of propulsion regime must beat staying by this factor (D20)."""
-    regime_dwell_steps: int = 6
-    """After a switch, the regime is kept at least this many steps (no chattering, D20)."""
+    regime_dwell_steps: int = 20
+    """After a switch, the regime is kept at least this many steps: a shaft reversal is the
+    hardest use of the gear, and a look-ahead that reverses again within seconds is chasing
+    its own forecast (D20, D29)."""
     n_p: int = 10
     n_c: int = 1
     h_u: float = 0.3
@@ -109,14 +111,15 @@ class BompcParams:
     wind, hull fouling); its filtered value rides along in the rollout (offset-free MPC,
     docs/decisions.md D12)."""
     bias_max_mps2: float = 0.5
-    current_gain: float = 0.1
-    """Per-step gain of the current observer (0: none; D25): the one-step sway error is
+    current_gain: float = 0.0
+    """Per-step gain of the current observer (0: none, the default; 0.1 for a steady
+    cross-set, with r2_move 2 and r2_travel 0.01: D25, D29): the one-step sway error is
     the current across the ship the model misses; the estimate rides along in the rollout
     (hull forces on the water-relative velocity, positions on the ground velocity)."""
     current_max_mps: float = 4.0
-    yaw_bias_gain: float = 0.1
-    """Per-step gain of the yaw-disturbance observer (0: none; D25): the one-step yaw-rate
-    error over T_c is a yaw acceleration the model misses (a wind moment)."""
+    yaw_bias_gain: float = 0.0
+    """Per-step gain of the yaw-disturbance observer (0: none, the default; D25, D29): the
+    one-step yaw-rate error over T_c is a yaw acceleration the model misses (a wind moment)."""
     yaw_bias_max_rad_s2: float = 0.005
     rudder_trim_gain: float = 0.0
     """Per-step gain of the standing-rudder estimate δ_trim, the applied rudder low-passed

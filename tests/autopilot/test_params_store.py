@@ -201,7 +201,7 @@ def test_controller_tunables_reach_bompc() -> None:
     store = ParamStore()
     core = VehicleCore(parse_config(""), load_vessel("dtmb5415"), store)
     base = core._bompc_params()
-    assert (base.r1_travel, base.r2_travel, base.regime_travel_weight) == (0.0, 0.01, 0.03)
+    assert (base.r1_travel, base.r2_travel, base.regime_travel_weight) == (0.0, 0.09, 0.03)
     for name, value in (("MPC_R1_TRAV", 0.2), ("MPC_R2_TRAV", 0.5), ("MPC_REG_TRAV", 1.0)):
         assert store.set(name, value)[0]
     got = core._bompc_params()

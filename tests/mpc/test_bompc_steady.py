@@ -1,4 +1,5 @@
-"""BOMPC in a steady cross-set at full scale: no range offset and no rudder limit cycle.
+"""BOMPC in a steady cross-set at full scale, with its cross-set settings (the scenario
+file's [controller.bompc]: both observers on): no range offset and no rudder limit cycle.
 
 sitl/scenarios/cross-set.toml: DTMB 5415 behind a target running straight north, a 2 m/s
 current on one beam and a 15 m/s wind on the other. Without the current and yaw-moment
