@@ -89,10 +89,8 @@ class BompcParams:
     """Ahead/astern plans pay this per n_max of propeller travel (Σ|Δn| over the plan, D20)."""
     regime_hysteresis: float = 0.9
     """A switch of propulsion regime must beat staying by this factor (D20)."""
-    regime_dwell_steps: int = 20
-    """After a switch, the regime is kept at least this many steps: a shaft reversal is the
-    hardest use of the gear, and a look-ahead that reverses again within seconds is chasing
-    its own forecast (D20, D29)."""
+    regime_dwell_steps: int = 6
+    """After a switch, the regime is kept at least this many steps (no chattering, D20, D29)."""
     n_p: int = 10
     n_c: int = 1
     h_u: float = 0.3
@@ -128,6 +126,11 @@ class BompcParams:
     the paper; D25)."""
     zero_thrust_floor: bool = True
     """Keep n at or above the rev/s where the propeller starts to give thrust (the trap)."""
+    n_sensitivity: str = "one_sided"
+    """How the QP reads the rollout's sensitivity to n (D29): "one_sided", a finite difference
+    taken into the regime (astern downwards, ahead upwards unless at n_max), which at the
+    astern box edge reads the actuator's clipped side; or "exact", the complex step's
+    derivative. The δ sensitivities are always exact."""
     sqp_iters_max: int = 3
     sqp_tol: float = 0.05
     """Stop re-linearising when the true cost improves by less than this fraction."""
@@ -142,6 +145,9 @@ class BompcParams:
             raise ValueError(f"BOMPC needs 1 ≤ N_C ≤ N_P, got N_C={self.n_c} N_P={self.n_p}")
         if not 0.0 < self.regime_hysteresis <= 1.0:
             raise ValueError(f"regime_hysteresis must be in (0, 1], got {self.regime_hysteresis}")
+        if self.n_sensitivity not in ("one_sided", "exact"):
+            raise ValueError("n_sensitivity must be 'one_sided' or 'exact', "
+                             f"got {self.n_sensitivity!r}")
         if self.coupling not in ("decoupled", "joint"):
             raise ValueError(f"coupling must be 'decoupled' or 'joint', got {self.coupling!r}")
         if min(self.q1, self.r1, self.q2, self.r2, self.r1_move, self.r2_move,
@@ -595,7 +601,7 @@ class Bompc:
         e_u, e_psi = self._errors(ctx, roll, n)
         cost = self._cost(ctx, e_u, e_psi, n, d)
         for it in range(p.sqp_iters_max):
-            _, s_un, s_pn, s_ud, s_pd = self._sensitivities(own, n, d, p.n_p)
+            _, s_un, s_pn, s_ud, s_pd = self._sensitivities(own, n, d, p.n_p, ctx.lim)
             n_new, d_new, lin_cost = self._qp(ctx, e_u, e_psi, n, d, s_un, s_pn, s_ud, s_pd,
                                               box)
             trial = self._rollout(own, n_new, d_new, p.n_p)
@@ -621,7 +627,7 @@ class Bompc:
         return r1_move_in_force(self.params.r1_move, mem.astern)
 
     def _sensitivities(self, own: OwnShip, n_moves: NDArray[np.float64],
-                       d_moves: NDArray[np.float64], steps: int
+                       d_moves: NDArray[np.float64], steps: int, lim: Limits
                        ) -> tuple[_Rollout, NDArray[np.float64], NDArray[np.float64],
                                   NDArray[np.float64], NDArray[np.float64]]:
         """The rollout and ∂u(k+j)/∂z, ∂Ψ(k+j)/∂z for z = n moves, δ moves: exact
@@ -644,7 +650,24 @@ class Bompc:
         s_un[steps, nc - 1] = terminal_scale(self.params) * self._steady.slope(float(n_moves[-1]))
         s_pn = sens[:nc, 1:, 2].T.copy()
         s_pd = sens[nc:, 1:, 2].T.copy()
+        if self.params.n_sensitivity == "one_sided":
+            self._one_sided_n(own, n_moves, d_moves, roll, s_un, s_pn, lim.n_max)
         return roll, s_un, s_pn, s_ud, s_pd
+
+    def _one_sided_n(self, own: OwnShip, n_moves: NDArray[np.float64],
+                     d_moves: NDArray[np.float64], base: _Rollout, s_un: NDArray[np.float64],
+                     s_pn: NDArray[np.float64], top: float) -> None:
+        """∂u/∂n and ∂Ψ/∂n by one-sided differences into the regime (D29), in place."""
+        steps = base.u.size - 1
+        eps = 1e-3 * top
+        for i in range(n_moves.size):
+            nn = n_moves.copy()
+            # Into the regime: astern (n ≤ 0) downwards, ahead upwards unless at n_max.
+            step = -eps if nn[i] <= 0.0 or nn[i] + eps > top else eps
+            nn[i] += step
+            pert = self._rollout(own, nn, d_moves, steps)
+            s_un[:steps, i] = (pert.u[1:] - base.u[1:]) / step
+            s_pn[:, i] = (pert.psi[1:] - base.psi[1:]) / step
 
     def _qp(self, ctx: StepContext, e_u: NDArray[np.float64], e_psi: NDArray[np.float64],
             n: NDArray[np.float64], d: NDArray[np.float64], s_un: NDArray[np.float64],

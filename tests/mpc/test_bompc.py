@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mpc.bompc import Bompc, BompcParams
-from mpc.bompc_qp import solve_travel
+from mpc.bompc_qp import limits, solve_travel
 from mpc.guidance import Zone
 from mpc.types import OwnShip, StepStatus, TargetTrack
 from mpc.vessel import load_vessel
@@ -257,3 +257,28 @@ def test_stop_and_go_holds_the_range() -> None:
     """Behind a target that stops for two minutes, the range stays inside the zone."""
     res = run_many("stop-and-go", ["bompc"])["bompc"]
     assert res.metrics["in_zone_fraction"] >= 0.99
+
+
+def test_one_sided_n_sensitivity_matches_the_exact_one_inside_the_ahead_box() -> None:
+    """Away from the box's edges the default one-sided ∂u/∂n agrees with the complex step's
+    (D29); at n_min it reads the clipped side, downwards, as the actuator does."""
+    own = _own(u=7.0, n=1.3)
+    moves_d = np.zeros(1)
+    got = {}
+    for how in ("one_sided", "exact"):
+        ctrl = Bompc(VESSEL, ZONE, BompcParams(n_sensitivity=how))
+        lim = limits(VESSEL, ctrl.params, own.u_mps)
+        _, s_un, s_pn, _, _ = ctrl._sensitivities(own, np.full(1, 1.3), moves_d, 10, lim)
+        got[how] = s_un[:10, 0]
+        if how == "one_sided":
+            _, at_min, _, _, _ = ctrl._sensitivities(own, np.full(1, lim.n_min), moves_d, 10,
+                                                     lim)
+    assert np.all(got["exact"] > 0.0)
+    np.testing.assert_allclose(got["one_sided"], got["exact"], rtol=0.02)
+    assert np.allclose(at_min[:10, 0], 0.0)
+
+
+def test_n_sensitivity_setting_is_checked() -> None:
+    """A misspelt n_sensitivity is a one-line error naming it."""
+    with pytest.raises(ValueError, match="n_sensitivity"):
+        BompcParams(n_sensitivity="central")
