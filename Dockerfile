@@ -22,6 +22,8 @@ RUN groupadd --gid 1000 autopilot \
 COPY --chown=autopilot:autopilot config.toml /etc/autopilot/config.toml
 RUN sed -i 's|^dir = "logs"|dir = "/var/lib/autopilot/logs"|' /etc/autopilot/config.toml
 USER 1000:1000
+# numba's cache of BOMPC's compiled prediction: the installed package is root's.
+ENV NUMBA_CACHE_DIR=/var/lib/autopilot/numba
 WORKDIR /var/lib/autopilot
 # Healthy while the daemon's control loop has written its status file in the last 5 s.
 HEALTHCHECK --interval=10s --timeout=5s --start-period=30s --retries=3 \

@@ -19,6 +19,7 @@ import pytest
 from autopilot.cli import main
 from autopilot.config import load_config
 from autopilot.service import InstallError, install, render_unit
+from tests.helpers.paths import REPO
 
 SYSTEMD_ANALYZE = shutil.which("systemd-analyze")
 SYSTEM_PYTHON = "/usr/bin/python3"
@@ -53,6 +54,9 @@ def test_unit_is_notify_with_watchdog_restart_and_hardening() -> None:
     assert keys["PrivateTmp"] == ["yes"]
     assert keys["StateDirectory"] == ["autopilot"] and keys["LogsDirectory"] == ["autopilot"]
     assert keys["ReadWritePaths"] == ["/etc/autopilot"]
+    # The package is read-only under ProtectSystem=strict: numba caches where it may write.
+    assert keys["CacheDirectory"] == ["autopilot"]
+    assert "NUMBA_CACHE_DIR=%C/autopilot/numba" in keys["Environment"]
     assert "PrivateDevices" not in keys and "DeviceAllow" not in keys  # serial ports stay open
 
 
@@ -172,3 +176,17 @@ def test_compose_example_passes_the_configured_devices_and_host_network() -> Non
         assert f"      - {d.path}:{d.path}\n" in text, d.name
     assert "    network_mode: host\n" in text
     assert "/etc/autopilot\n" in text and "--log-format" in text
+
+
+def test_compiled_prediction_caches_in_numba_cache_dir(tmp_path: Path) -> None:
+    """With NUMBA_CACHE_DIR set (as the unit sets it), BOMPC's compiled prediction is cached
+    there, so a daemon whose package folder is read-only still starts and restarts warm."""
+    cache = tmp_path / "numba"
+    code = ("from mpc.bompc import Bompc; from mpc.guidance import Zone; "
+            "from mpc.vessel import load_vessel; "
+            "Bompc(load_vessel('dtmb5415'), Zone(500.0, 300.0, 20.0))")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                          text=True, check=False, cwd=REPO)
+    assert done.returncode == 0, done.stderr
+    assert any(p.suffix == ".nbi" for p in cache.rglob("*")), sorted(cache.rglob("*"))
