@@ -268,7 +268,7 @@ def test_one_sided_n_sensitivity_matches_the_exact_one_inside_the_ahead_box() ->
     for how in ("one_sided", "exact"):
         ctrl = Bompc(VESSEL, ZONE, BompcParams(n_sensitivity=how))
         lim = limits(VESSEL, ctrl.params, own.u_mps)
-        _, s_un, s_pn, _, _ = ctrl._sensitivities(own, np.full(1, 1.3), moves_d, 10, lim)
+        _, s_un, _, _, _ = ctrl._sensitivities(own, np.full(1, 1.3), moves_d, 10, lim)
         got[how] = s_un[:10, 0]
         if how == "one_sided":
             _, at_min, _, _, _ = ctrl._sensitivities(own, np.full(1, lim.n_min), moves_d, 10,
