@@ -48,12 +48,13 @@ def add_parser(sub: Any) -> None:
                                    "[--workers N] | sitl campaign report RESULTS [--out DIR]",
                        add_help=False)
     p.add_argument("argv", nargs=argparse.REMAINDER)
-    p.set_defaults(handler=handle)
+    # A leading option (``sitl campaign -h``) is not taken by REMAINDER: it comes as extra.
+    p.set_defaults(handler=handle, accepts_extra=True)
 
 
 def handle(args: argparse.Namespace) -> int:
     """Dispatch to run or report."""
-    argv = list(args.argv)
+    argv = list(getattr(args, "extra", [])) + list(args.argv)
     for module in ("distributed", "pyarrow", "tqdm"):
         try:
             __import__(module)

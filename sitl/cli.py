@@ -291,6 +291,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args, extra = parser.parse_known_args(argv)
         if extra and not getattr(args, "accepts_extra", False):
             raise UsageError(f"sitl: unrecognized arguments: {' '.join(extra)}")
+        args.extra = extra
         handler: Handler = args.handler
         return handler(args)
     except UsageError as exc:

@@ -387,3 +387,8 @@ def test_the_campaign_command_gives_one_line_and_exit_2_on_bad_input(
     assert "cannot read file" in capsys.readouterr().err
     assert main(["campaign", str(bad), "--workers", "0"]) == 2
     assert capsys.readouterr().err == "sitl campaign: --workers: must be >= 1\n"
+    # Options may come first, as with any command: help, and a bad option before the spec.
+    assert main(["campaign", "-h"]) == 0
+    assert "SPEC.toml" in capsys.readouterr().out
+    assert main(["campaign", "--workers", "0", str(bad)]) == 2
+    assert capsys.readouterr().err == "sitl campaign: --workers: must be >= 1\n"
