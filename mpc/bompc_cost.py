@@ -32,10 +32,19 @@ def true_cost(p: BompcParams, lim: Limits, e_u: NDArray[np.float64],
     Eq. 17's r2 weighs δ − d_trim (D25; d_trim = 0 is the paper's), r1_move is the one in
     force (scaled in ASTERN, D20).
     """
-    dn = np.diff(n_moves, prepend=n_prev) / lim.n_max
-    dd = np.diff(d_moves, prepend=d_prev) / lim.d_max
+    dn = _moves(n_moves, n_prev) / lim.n_max
+    dd = _moves(d_moves, d_prev) / lim.d_max
     return (p.q1 * float(e_u @ e_u) + p.r1 * float(np.sum((n_moves / lim.n_max) ** 2))
             + p.q2 * float(e_psi @ e_psi)
             + p.r2 * float(np.sum(((d_moves - d_trim) / lim.d_max) ** 2))
             + r1_move * float(dn @ dn) + p.r2_move * float(dd @ dd)
             + p.r1_travel * float(np.sum(np.abs(dn))) + p.r2_travel * float(np.sum(np.abs(dd))))
+
+
+def _moves(z: NDArray[np.float64], prev: float) -> NDArray[np.float64]:
+    """Δz_0 = z_0 − prev, Δz_i = z_i − z_{i−1} (np.diff with prepend, without its concatenate:
+    this runs several times a step)."""
+    dz = np.empty(z.size)
+    dz[0] = z[0] - prev
+    np.subtract(z[1:], z[:-1], out=dz[1:])
+    return dz
