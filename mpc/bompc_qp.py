@@ -139,31 +139,52 @@ def solve_travel(big_p: NDArray[np.float64], big_c: NDArray[np.float64],
         return solve(big_p, big_c, lb, ub, g, h)
     nb = len(blocks)
     nc = lb.size // nb
-    tri = np.tril(np.ones((nc, nc)))
-    m = np.zeros((nb * nc, 2 * nb * nc))
+    m, m_t, later = _travel_structure(nb, nc)
     prev_z = np.empty(nb * nc)
     w_lb = np.zeros(2 * nb * nc)
     w_ub = np.empty(2 * nb * nc)
     lam_w = np.empty(2 * nb * nc)
     for i, (prev, rate, lam) in enumerate(blocks):
-        rz, rw = slice(i * nc, (i + 1) * nc), 2 * i * nc
-        m[rz, rw:rw + nc], m[rz, rw + nc:rw + 2 * nc] = tri, -tri
-        prev_z[rz] = prev
+        rw = 2 * i * nc
+        prev_z[i * nc:(i + 1) * nc] = prev
         w_ub[rw:rw + 2 * nc] = rate
         lam_w[rw:rw + 2 * nc] = max(lam, 0.0)
         lo, hi = lb[i * nc], ub[i * nc]
         w_lb[rw], w_ub[rw] = max(0.0, lo - prev), max(0.0, hi - prev)
         w_lb[rw + nc], w_ub[rw + nc] = max(0.0, prev - hi), max(0.0, prev - lo)
-    p_w = m.T @ big_p @ m
+    p_w = m_t @ big_p @ m
     p_w += (1e-9 * float(np.max(np.diag(p_w))) + 1e-12) * np.eye(p_w.shape[0])
-    c_w = m.T @ (big_p @ prev_z + big_c) + lam_w
+    c_w = m_t @ (big_p @ prev_z + big_c) + lam_w
     g_w = h_w = None
-    if nc > 1:
-        later = np.array([i * nc + j for i in range(nb) for j in range(1, nc)])
+    if later is not None:
         g_w = np.vstack([m[later], -m[later]])
         h_w = np.concatenate([ub[later] - prev_z[later], prev_z[later] - lb[later]])
     w = solve(p_w, c_w, w_lb, w_ub, g_w, h_w)
     return prev_z + m @ w
+
+
+_TRAVEL_STRUCTURES: dict[tuple[int, int], tuple[NDArray[np.float64], NDArray[np.float64],
+                                                 NDArray[np.intp] | None]] = {}
+
+
+def _travel_structure(nb: int, nc: int
+                      ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.intp] | None]:
+    """z = prev + M w for nb blocks of nc moves (w: up and down moves), Mᵀ, and the rows of
+    the later moves (None with nc = 1); built once per shape, as each step asks again."""
+    key = (nb, nc)
+    got = _TRAVEL_STRUCTURES.get(key)
+    if got is None:
+        tri = np.tril(np.ones((nc, nc)))
+        m = np.zeros((nb * nc, 2 * nb * nc))
+        for i in range(nb):
+            rz, rw = slice(i * nc, (i + 1) * nc), 2 * i * nc
+            m[rz, rw:rw + nc], m[rz, rw + nc:rw + 2 * nc] = tri, -tri
+        later = (np.array([i * nc + j for i in range(nb) for j in range(1, nc)])
+                 if nc > 1 else None)
+        m.setflags(write=False)
+        got = (m, np.ascontiguousarray(m.T), later)
+        _TRAVEL_STRUCTURES[key] = got
+    return got
 
 
 # Backends that take sparse matrices natively: give them G z ≤ h in CSC form, built here,
