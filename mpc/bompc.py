@@ -392,7 +392,7 @@ class Bompc:
             d_seq = np.full(hz.moves, d_seq[-1])
         out = self._predictor().roll(self._start(own), own.n_rps, own.delta_rad, n_seq, d_seq,
                                      hz, self._bias())
-        if not np.all(np.isfinite(out[:, 0])) or not np.all(np.isfinite(out[:, 2])):
+        if not math.isfinite(float(out[:, 0].sum() + out[:, 2].sum())):
             raise ArithmeticError("non-finite own-ship rollout")
         return _Rollout(out[:, 0], out[:, 1], out[:, 2], out[:, 3], out[:, 4], out[:, 5])
 

@@ -34,12 +34,13 @@ def true_cost(p: BompcParams, lim: Limits, e_u: NDArray[np.float64],
     """
     dn = _moves(n_moves, n_prev) / lim.n_max
     dd = _moves(d_moves, d_prev) / lim.d_max
-    return (p.q1 * float(e_u @ e_u) + p.r1 * float(np.sum((n_moves / lim.n_max) ** 2))
+    nn = n_moves / lim.n_max
+    dt = (d_moves - d_trim) / lim.d_max
+    return (p.q1 * float(e_u @ e_u) + p.r1 * float(nn @ nn)
             + p.q2 * float(e_psi @ e_psi)
-            + p.r2 * float(np.sum(((d_moves - d_trim) / lim.d_max) ** 2))
+            + p.r2 * float(dt @ dt)
             + r1_move * float(dn @ dn) + p.r2_move * float(dd @ dd)
-            + p.r1_travel * float(np.sum(np.abs(dn))) + p.r2_travel * float(np.sum(np.abs(dd))))
-
+            + p.r1_travel * float(np.abs(dn).sum()) + p.r2_travel * float(np.abs(dd).sum()))
 
 def _moves(z: NDArray[np.float64], prev: float) -> NDArray[np.float64]:
     """Δz_0 = z_0 − prev, Δz_i = z_i − z_{i−1} (np.diff with prepend, without its concatenate:

@@ -114,11 +114,26 @@ def bounds(n_prev: float, d_prev: float, lim: Limits, nc: int) -> Bounds:
 def move_terms(nc: int, prev: float, weight: float, scale: float
                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """P and c of weight·|Δz/scale|², Δz_0 = z_0 − prev, Δz_i = z_i − z_{i−1}."""
-    d = np.eye(nc) - np.eye(nc, k=-1)
+    dtd, d_t_e1 = _move_structure(nc)
     w = weight / scale**2
-    e1 = np.zeros(nc)
-    e1[0] = prev
-    return 2.0 * w * d.T @ d, -2.0 * w * d.T @ e1
+    return 2.0 * w * dtd, -2.0 * w * (d_t_e1 * prev)
+
+
+_MOVE_STRUCTURES: dict[int, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+
+
+def _move_structure(nc: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """DᵀD and Dᵀe₁ of the move operator D (Δz = D z − e₁·prev), built once per N_C."""
+    got = _MOVE_STRUCTURES.get(nc)
+    if got is None:
+        d = np.eye(nc) - np.eye(nc, k=-1)
+        e1 = np.zeros(nc)
+        e1[0] = 1.0
+        got = (d.T @ d, d.T @ e1)
+        for a in got:
+            a.setflags(write=False)
+        _MOVE_STRUCTURES[nc] = got
+    return got
 
 
 def solve_travel(big_p: NDArray[np.float64], big_c: NDArray[np.float64],
