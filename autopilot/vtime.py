@@ -4,11 +4,17 @@ The loop's clock (``loop.time()``) starts at 0 and jumps forward to the next tim
 nothing is ready, so a 10-minute scenario runs in seconds and the same inputs give the same
 run. Real file descriptors (loopback sockets for a ground station) are still polled, without
 blocking, on every turn of the loop.
+
+Timers due at the same instant run in the order they were scheduled (`_OrderedTimerHandle`).
+asyncio's own heap leaves that order to the heap's shape, which depends on every timer ever
+pushed, cancelled ones included, so a change to a timer nobody waits on would move a run.
 """
 
 from __future__ import annotations
 
 import asyncio
+import heapq
+import itertools
 import selectors
 from collections.abc import Mapping
 from typing import Any
@@ -60,16 +66,46 @@ class VirtualClock:
             self.now_s += dt_s
 
 
+class _OrderedTimerHandle(asyncio.TimerHandle):
+    """A timer that sorts by (due time, scheduling order): ties run first-scheduled first."""
+
+    __slots__ = ("_key",)
+
+    def __init__(self, when: float, seq: int, callback: Any, args: Any,
+                 loop: asyncio.AbstractEventLoop, context: Any = None) -> None:
+        super().__init__(when, callback, args, loop, context)
+        self._key = (when, seq)
+
+    def __lt__(self, other: Any) -> bool:
+        return self._key < other._key  # type: ignore[no-any-return]
+
+
 class VirtualTimeEventLoop(asyncio.SelectorEventLoop):
-    """A selector event loop whose time() is virtual."""
+    """A selector event loop whose time() is virtual, with timers in a deterministic order."""
 
     def __init__(self, start_s: float = 0.0) -> None:
         self.clock = VirtualClock(start_s)
+        self._timer_seq = itertools.count()
         super().__init__(selector=_VirtualSelector(self.clock))
 
     def time(self) -> float:
         """The loop's clock: virtual seconds."""
         return self.clock.now_s
+
+    def call_at(self, when: float, callback: Any, *args: Any,  # type: ignore[override]
+                context: Any = None) -> asyncio.TimerHandle:
+        """asyncio's call_at, with a timer that breaks ties by scheduling order."""
+        if when is None:
+            raise TypeError("when cannot be None")
+        self._check_closed()  # type: ignore[attr-defined]
+        if self.get_debug():
+            self._check_thread()  # type: ignore[attr-defined]
+        timer = _OrderedTimerHandle(when, next(self._timer_seq), callback, args, self, context)
+        if timer._source_traceback:
+            del timer._source_traceback[-1]
+        heapq.heappush(self._scheduled, timer)  # type: ignore[attr-defined]
+        timer._scheduled = True  # type: ignore[attr-defined]
+        return timer
 
 
 def run_virtual(coro: Any, start_s: float = 0.0) -> Any:

@@ -30,6 +30,26 @@ def test_sleeps_take_no_wall_time() -> None:
     assert order[:5] == [("b", 0.25), ("b", 0.5), ("b", 0.75), ("a", 1.0), ("b", 1.0)]
 
 
+def test_timers_due_together_run_in_scheduling_order() -> None:
+    """Timers due at one instant run first-scheduled first, whatever was cancelled before.
+
+    asyncio's plain heap would leave that order to the heap's shape: with a few hundred
+    cancelled timers pushed in between, it comes out shuffled.
+    """
+    ran: list[int] = []
+
+    async def main() -> None:
+        loop = asyncio.get_running_loop()
+        for i in range(40):
+            loop.call_at(5.0, ran.append, i)
+            for _ in range(i % 7):  # timers nobody waits on, cancelled at once
+                loop.call_at(5.0 + (i % 3), ran.append, -1).cancel()
+        await asyncio.sleep(10.0)
+
+    run_virtual(main())
+    assert ran == list(range(40))
+
+
 def test_wait_for_times_out_in_virtual_time() -> None:
     """asyncio.timeout fires at the virtual deadline."""
 
