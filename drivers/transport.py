@@ -53,6 +53,10 @@ class ByteStream(abc.ABC):
     """A bidirectional byte stream with explicit lifetime."""
 
     name: str = "stream"
+    write_waits: bool = True
+    """Whether ``write`` may wait (for a serial or TCP buffer to drain); a `ReconnectingLink`
+    bounds such writes by its ``write_timeout_s``. False where a write hands the bytes over
+    at once or fails (UDP datagrams, in-memory pipes)."""
 
     @abc.abstractmethod
     async def read(self) -> bytes:
@@ -289,6 +293,8 @@ class _UdpProtocol(asyncio.DatagramProtocol):
 class UdpByteStream(ByteStream):
     """A `ByteStream` over a UDP socket; each read returns one datagram."""
 
+    write_waits = False  # sendto queues the datagram or raises
+
     def __init__(
         self,
         transport: asyncio.DatagramTransport,
@@ -374,6 +380,8 @@ class _Channel:
 
 class MemoryByteStream(ByteStream):
     """One end of an in-memory pipe (see `memory_pipe`)."""
+
+    write_waits = False  # appends to the peer's buffer
 
     def __init__(self, name: str, rx: _Channel, tx: _Channel) -> None:
         """Read from ``rx``, write to ``tx``."""
@@ -481,6 +489,69 @@ Opener = Callable[[], Awaitable[ByteStream]]
 DataCallback = Callable[[bytes, float], None]
 
 
+class _IdleWatch:
+    """Cancels the reading task once one read has waited ``idle_s``, as ``asyncio.timeout``
+    around each read would, with one timer per idle period instead of one per chunk.
+
+    The timer is set for the first read's deadline; when it fires while a later read is
+    under way it moves to that read's deadline, and it cancels the task only when the read
+    in progress has waited the whole ``idle_s``. Like ``asyncio.timeout``, it tells its own
+    cancellation from anyone else's by the task's cancel count (``timed_out``).
+    """
+
+    def __init__(self, idle_s: float) -> None:
+        self.idle_s = idle_s
+        self._loop = asyncio.get_running_loop()
+        self._task = asyncio.current_task()
+        self._cancelling = 0
+        self._read_t: float | None = None
+        self._handle: asyncio.TimerHandle | None = None
+        self._armed_at = 0.0
+        self._fired = False
+
+    def start_read(self) -> None:
+        """A read begins now: it times out at now + idle_s."""
+        self._read_t = self._loop.time()
+        if self._handle is None:
+            assert self._task is not None
+            self._cancelling = self._task.cancelling()
+            self._arm(self._read_t + self.idle_s)
+
+    def end_read(self) -> None:
+        """The read ended (data, EOF, error or cancellation)."""
+        self._read_t = None
+
+    def stop(self) -> None:
+        """Drop the timer (the connection is over)."""
+        if self._handle is not None:
+            self._handle.cancel()
+            self._handle = None
+
+    def timed_out(self) -> bool:
+        """Whether the CancelledError being handled is this watch's, and take it back."""
+        if not self._fired:
+            return False
+        self._fired = False
+        assert self._task is not None
+        return self._task.uncancel() <= self._cancelling
+
+    def _arm(self, when: float) -> None:
+        self._armed_at = when
+        self._handle = self._loop.call_at(when, self._check)
+
+    def _check(self) -> None:
+        self._handle = None
+        if self._read_t is None:
+            return  # between connections: the next read sets the timer again
+        due = self._read_t + self.idle_s
+        if due <= self._armed_at:
+            self._fired = True
+            assert self._task is not None
+            self._task.cancel()
+        else:
+            self._arm(due)
+
+
 class ReconnectingLink:
     """Keeps a byte stream open for the daemon's lifetime, reopening it after every failure.
 
@@ -561,7 +632,10 @@ class ReconnectingLink:
             self.tx_dropped += 1
             return False
         try:
-            async with asyncio.timeout(self.write_timeout_s):
+            if stream.write_waits:
+                async with asyncio.timeout(self.write_timeout_s):
+                    await stream.write(data)
+            else:
                 await stream.write(data)
         except (TransportError, OSError, TimeoutError) as exc:
             self.tx_dropped += 1
@@ -592,9 +666,10 @@ class ReconnectingLink:
             self._set_stream(stream)
             got_data = False
             reason: str | None = None  # stays None when cancelled
+            idle = None if self.idle_timeout_s is None else _IdleWatch(self.idle_timeout_s)
             try:
                 while True:
-                    data = await self._read(stream)
+                    data = await self._read(stream, idle)
                     if isinstance(data, str):
                         reason = data
                         break
@@ -604,6 +679,8 @@ class ReconnectingLink:
                     self.rx_bytes += len(data)
                     self._on_data(data, t)
             finally:
+                if idle is not None:
+                    idle.stop()
                 self._set_stream(None, reason)
                 await stream.aclose()
             if got_data:
@@ -611,16 +688,21 @@ class ReconnectingLink:
             await asyncio.sleep(delay)
             delay = min(delay * 2.0, self.backoff_max_s)
 
-    async def _read(self, stream: ByteStream) -> bytes | str:
+    async def _read(self, stream: ByteStream, idle: _IdleWatch | None) -> bytes | str:
         """Read one chunk; on EOF, failure or idle timeout return the reason instead."""
         try:
-            if self.idle_timeout_s is None:
+            if idle is None:
                 data = await stream.read()
             else:
-                async with asyncio.timeout(self.idle_timeout_s):
+                idle.start_read()
+                try:
                     data = await stream.read()
-        except TimeoutError:
-            return f"no data for {self.idle_timeout_s} s"
+                finally:
+                    idle.end_read()
+        except asyncio.CancelledError:
+            if idle is not None and idle.timed_out():
+                return f"no data for {self.idle_timeout_s} s"
+            raise
         except (TransportError, OSError) as exc:
             return str(exc)
         return data if data else "closed by peer (EOF)"

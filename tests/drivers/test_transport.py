@@ -241,6 +241,60 @@ def test_idle_timeout_reopens_a_silent_stream() -> None:
     assert link.disconnects == 2 and link.last_error == "no data for 2.0 s"
 
 
+def test_idle_timeout_counts_from_the_last_chunk() -> None:
+    """A device sending every 1.5 s stays up under a 2 s idle timeout; once it falls silent
+    the link gives up exactly 2 s after its last chunk, and is reopened."""
+
+    async def scenario() -> tuple[ReconnectingLink, list[float], list[float]]:
+        loop = asyncio.get_running_loop()
+        down_at: list[float] = []
+        devices: asyncio.Queue[ByteStream] = asyncio.Queue()
+
+        async def opener() -> ByteStream:
+            ours, theirs = memory_pipe("gnss")
+            devices.put_nowait(theirs)
+            return ours
+
+        def on_state(up: bool) -> None:
+            if not up:
+                down_at.append(loop.time())
+
+        received: list[float] = []
+        link = ReconnectingLink(opener, lambda d, t: received.append(t), idle_timeout_s=2.0,
+                                backoff_initial_s=0.5, backoff_max_s=0.5, on_state=on_state)
+        async with running(link):
+            device = await devices.get()
+            for _ in range(20):
+                await device.write(b"$GNGGA")
+                await asyncio.sleep(1.5)
+            await eventually(lambda: link.connects >= 2, timeout=3600)
+        return link, received, down_at
+
+    link, received, down_at = run_virtual(scenario())
+    assert len(received) == 20 and link.disconnects == 1
+    assert down_at[0] == received[-1] + 2.0
+    assert link.last_error == "no data for 2.0 s"
+
+
+def test_idle_watch_leaves_an_outside_cancel_alone() -> None:
+    """Cancelling a link that is waiting on a silent stream ends run(), idle timeout or not."""
+
+    async def scenario() -> bool:
+        async def opener() -> ByteStream:
+            return memory_pipe("quiet")[0]
+
+        link = ReconnectingLink(opener, lambda d, t: None, idle_timeout_s=2.0)
+        task = asyncio.ensure_future(link.run())
+        await asyncio.sleep(1.0)
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+        await asyncio.sleep(10.0)  # no stray timer wakes anything
+        return task.cancelled() and link.disconnects == 0
+
+    assert run_virtual(scenario())
+
+
 async def test_write_when_down_drops_and_counts() -> None:
     """write() on a link that is not connected returns False at once and counts the drop."""
     async def never() -> ByteStream:
