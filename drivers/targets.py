@@ -6,11 +6,15 @@ ARPA output (``$RATTM``, ``$RATLL``) onto one port; `TargetDecoder` handles both
 
 from __future__ import annotations
 
-from drivers.ais import AisSentenceDecoder
+from typing import TYPE_CHECKING
+
 from drivers.errors import UnsupportedMessageError
 from drivers.framing import StreamDecoder
 from drivers.messages import TargetObservation
 from drivers.radar import HeadingSource, RadarSentenceDecoder
+
+if TYPE_CHECKING:
+    from drivers.ais import AisSentenceDecoder
 
 
 class TargetDecoder(StreamDecoder[TargetObservation]):
@@ -27,9 +31,19 @@ class TargetDecoder(StreamDecoder[TargetObservation]):
         if source not in (None, "ais", "radar"):
             raise ValueError(f"source {source!r} is not 'ais', 'radar' or None (both)")
         self.source = source
-        self.ais = AisSentenceDecoder(fragment_timeout_s=fragment_timeout_s)
+        self._fragment_timeout_s = fragment_timeout_s
+        self._ais: AisSentenceDecoder | None = None
         self.radar = RadarSentenceDecoder(own_heading_rad)
         super().__init__(self._dispatch)
+
+    @property
+    def ais(self) -> AisSentenceDecoder:
+        """The AIS decoder, made (and pyais imported) on the first AIS sentence."""
+        if self._ais is None:
+            from drivers.ais import AisSentenceDecoder
+
+            self._ais = AisSentenceDecoder(fragment_timeout_s=self._fragment_timeout_s)
+        return self._ais
 
     def _dispatch(self, line: str, t: float) -> list[TargetObservation]:
         """Send ``!`` sentences to the AIS decoder and ``$`` sentences to the radar one."""

@@ -149,10 +149,23 @@ def _rk4_gain(z: complex) -> float:
     return abs(1.0 + z * (1.0 + z * (0.5 + z * (1.0 / 6.0 + z / 24.0))))
 
 
+def _bisect(f: Callable[[float], float], lo: float, hi: float, xtol: float) -> float:
+    """A root of f in [lo, hi] (f(lo) < 0 < f(hi)) to within xtol, by bisection.
+
+    For the one root a stable-step check needs, on every start: scipy.optimize's brentq
+    would cost its import (~0.2 s, most of it scipy.special and scipy.fft) each time.
+    """
+    while hi - lo > xtol:
+        mid = 0.5 * (lo + hi)
+        if f(mid) > 0.0:
+            hi = mid
+        else:
+            lo = mid
+    return 0.5 * (lo + hi)
+
+
 def _service_n(vessel: Vessel) -> float:
     """Propeller rev/s holding the service speed in calm water (surge equilibrium)."""
-    from scipy.optimize import brentq
-
     u0 = vessel.service_speed_mps
     state = np.array([u0, 0.0, 0.0, 0.0, 0.0, 0.0])
 
@@ -168,7 +181,7 @@ def _service_n(vessel: Vessel) -> float:
         return vessel.n_max_rps
     if surge(0.0) >= 0.0:
         return 0.0
-    return float(brentq(surge, 0.0, hi, xtol=1e-9))
+    return _bisect(surge, 0.0, hi, xtol=1e-9)
 
 
 def _jacobian_eigs(vessel: Vessel, delta_rad: float) -> np.ndarray:

@@ -21,11 +21,10 @@ from __future__ import annotations
 
 import datetime as dt
 import math
+from typing import Any
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink2
 
-from drivers.ais import encode_ais_position, encode_ais_static
 from drivers.radar import encode_tll, encode_ttm
 from drivers.transport import ByteStream
 from sitl.devices.clock import SimClock, serve_until_closed
@@ -69,7 +68,8 @@ class TargetSim:
         self.radar_number = radar_number
         self.static_period_s = static_period_s
         self.utc_start = utc_start
-        self.mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self._mav_ids = (system_id, component_id)
+        self._mav: Any = None
         self._silent_until = -math.inf
         self._pending_jump: tuple[float, float] | None = None
         self._next_static_t = -math.inf
@@ -134,9 +134,22 @@ class TargetSim:
         """UTC at sim time ``t_s``."""
         return self.utc_start + dt.timedelta(seconds=t_s)
 
+    @property
+    def mav(self) -> Any:
+        """The pymavlink encoder (its sequence numbers), made on first use: pymavlink and
+        pyais are imported only by a source that speaks them."""
+        if self._mav is None:
+            from pymavlink.dialects.v20 import common as mavlink2
+
+            self._mav = mavlink2.MAVLink(None, srcSystem=self._mav_ids[0],
+                                         srcComponent=self._mav_ids[1])
+        return self._mav
+
     def _ais(self, t_s: float, lat: float, lon: float, sog: float, cog: float,
              heading: float) -> bytes:
         """Type 1 position report, preceded by type 5 static data when it is due."""
+        from drivers.ais import encode_ais_position, encode_ais_static
+
         out = b""
         if t_s >= self._next_static_t:
             out += encode_ais_static(mmsi=self.mmsi, name=self.name,
@@ -173,6 +186,8 @@ class TargetSim:
 
     def mavlink_heartbeat(self) -> bytes:
         """The target vehicle's HEARTBEAT (a surface boat, no autopilot the daemon knows)."""
+        from pymavlink.dialects.v20 import common as mavlink2
+
         msg = self.mav.heartbeat_encode(mavlink2.MAV_TYPE_SURFACE_BOAT,
                                         mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
                                         mavlink2.MAV_STATE_ACTIVE)
