@@ -4,7 +4,11 @@ Targets (issue 14): 600 s of paper-square through `autopilot sim --no-plots` in 
 `sitl run --scenario paper-square` in ≤ 1.5 s, both quiet-equivalent: time × 2.41 /
 yardstick ms, the yardstick (../shared/bench/yardstick.py, the MMG right-hand side in plain
 floats) measured before and after the runs in this same process tree, its mean used.
-Median of several runs, each a fresh process, so imports count as a user would see them.
+Median of several runs, each a fresh process, so imports count as a user would see them:
+with Python's bytecode cache, written by one untimed run first (an installed wheel has it
+from pip; a checkout writes it on first use), in a temporary PYTHONPYCACHEPREFIX so the
+checkout is left alone. --no-bytecode-cache compiles every module afresh in each run, as
+under PYTHONDONTWRITEBYTECODE=1 without a cache.
 One more run of each in this process splits the time: how much is the controller's step
 (the sum of its solve times) and how much is everything else.
 Run: .venv/bin/python benchmarks/bench_sim.py [--runs N] [--yardstick PATH]
@@ -52,10 +56,23 @@ def yardstick_ms(path: Path | None) -> float | None:
     return float(out.split()[-1])
 
 
-def _time(cmd: list[str]) -> float:
+def _time(cmd: list[str], env: dict[str, str] | None = None) -> float:
     t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                   env=env)
     return time.perf_counter() - t0
+
+
+def bytecode_env(pycache_dir: str | None) -> dict[str, str]:
+    """The runs' environment: a bytecode cache in ``pycache_dir``, or none at all."""
+    env = dict(os.environ)
+    if pycache_dir is None:
+        env["PYTHONDONTWRITEBYTECODE"] = "1"
+        env.pop("PYTHONPYCACHEPREFIX", None)
+    else:
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
+        env["PYTHONPYCACHEPREFIX"] = pycache_dir
+    return env
 
 
 def _split_sim(scenario: str) -> tuple[float, float]:
@@ -101,19 +118,29 @@ def main() -> None:
     p.add_argument("--no-split", action="store_true",
                    help="skip the in-process runs that measure the controller's share")
     p.add_argument("--json", action="store_true", help="also print the figures as JSON")
+    p.add_argument("--no-bytecode-cache", action="store_true",
+                   help="compile every module in every run (no __pycache__ anywhere)")
     args = p.parse_args()
     ypath = find_yardstick(args.yardstick)
-    y0 = yardstick_ms(ypath)
     with tempfile.TemporaryDirectory() as tmp:
-        sim = [_time([str(BIN / "autopilot"), "sim", "--scenario", args.scenario, "--out",
-                      str(Path(tmp) / f"r{i}"), "--no-plots"]) for i in range(args.runs)]
-    run = [_time([str(BIN / "sitl"), "run", "--scenario", args.scenario])
-           for _ in range(args.runs)]
-    y1 = yardstick_ms(ypath)
+        env = bytecode_env(None if args.no_bytecode_cache else str(Path(tmp) / "pycache"))
+        sim_cmd = [str(BIN / "autopilot"), "sim", "--scenario", args.scenario, "--no-plots",
+                   "--duration", "1"]
+        run_cmd = [str(BIN / "sitl"), "run", "--scenario", args.scenario]
+        if not args.no_bytecode_cache:  # write the cache: short runs import the same modules
+            _time([*sim_cmd, "--out", str(Path(tmp) / "warm")], env)
+            _time([*run_cmd, "--duration", "1"], env)
+        y0 = yardstick_ms(ypath)
+        sim = [_time([*sim_cmd[:-2], "--out", str(Path(tmp) / f"r{i}")], env)
+               for i in range(args.runs)]
+        run = [_time(run_cmd, env) for _ in range(args.runs)]
+        y1 = yardstick_ms(ypath)
     ys = None if y0 is None or y1 is None else (y0 + y1) / 2.0
     if ys is not None:
         print(f"yardstick: {ys:.3f} ms (before {y0:.3f}, after {y1:.3f}; quiet "
               f"{QUIET_YARDSTICK_MS} ms)")
+    print("bytecode cache: " + ("none (every module compiled in every run)"
+                                if args.no_bytecode_cache else "written by an untimed run"))
     print(_line(f"autopilot sim {args.scenario} --no-plots", sim, ys, SIM_TARGET_S))
     print(_line(f"sitl run {args.scenario}", run, ys, RUN_TARGET_S))
     report: dict[str, object] = {"yardstick_ms": ys, "sim_s": sim, "run_s": run}
