@@ -20,6 +20,7 @@ import re
 from collections.abc import Callable
 
 import pynmea2
+from pynmea2.nmea_utils import dm_to_sd
 
 from drivers.errors import DecodeError, InvalidValueError, UnsupportedMessageError
 from drivers.framing import StreamDecoder, as_float, as_int, parse_nmea, render_nmea
@@ -71,11 +72,21 @@ def fix_time_of_day(value: object) -> float | None:
 
 def lat_lon_deg(sentence: pynmea2.NMEASentence) -> tuple[float, float]:
     """Signed latitude and longitude of a pynmea2 LatLonFix sentence, checking their format."""
-    if sentence.lat_dir not in ("N", "S") or sentence.lon_dir not in ("E", "W"):
-        raise DecodeError(f"hemisphere {sentence.lat_dir!r}/{sentence.lon_dir!r} is not N/S E/W")
-    if not (_DM.match(sentence.lat) and _DM.match(sentence.lon)):
-        raise DecodeError(f"position {sentence.lat!r},{sentence.lon!r} is not ddmm.mmm")
-    lat, lon = float(sentence.latitude), float(sentence.longitude)
+    return _lat_lon(sentence.lat, sentence.lat_dir, sentence.lon, sentence.lon_dir)
+
+
+def _lat_lon(lat_dm: str, lat_dir: str, lon_dm: str, lon_dir: str) -> tuple[float, float]:
+    """`lat_lon_deg` of the four fields, each read once (pynmea2's field access is not free):
+    pynmea2's LatLonFix.latitude/longitude, dm_to_sd signed by the hemisphere."""
+    if lat_dir not in ("N", "S") or lon_dir not in ("E", "W"):
+        raise DecodeError(f"hemisphere {lat_dir!r}/{lon_dir!r} is not N/S E/W")
+    if not (_DM.match(lat_dm) and _DM.match(lon_dm)):
+        raise DecodeError(f"position {lat_dm!r},{lon_dm!r} is not ddmm.mmm")
+    lat, lon = dm_to_sd(lat_dm), dm_to_sd(lon_dm)
+    if lat_dir == "S":
+        lat = -lat
+    if lon_dir == "W":
+        lon = -lon
     if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
         raise InvalidValueError(f"position {lat:g}°, {lon:g}° outside ±90°, ±180°")
     return lat, lon
@@ -87,7 +98,8 @@ def _decode_gga(s: pynmea2.GGA, t: float, receiver: str) -> list[GnssMessage]:
     if quality is None:
         return []
     lat, lon = lat_lon_deg(s)
-    hdop = as_float(s.horizontal_dil, "hdop") if s.horizontal_dil else None
+    hdil, sats = s.horizontal_dil, s.num_sats
+    hdop = as_float(hdil, "hdop") if hdil else None
     return [
         GnssPosition(
             t=t,
@@ -96,7 +108,7 @@ def _decode_gga(s: pynmea2.GGA, t: float, receiver: str) -> list[GnssMessage]:
             lon_deg=lon,
             alt_m=as_float(s.altitude, "altitude"),
             quality=quality,
-            num_sats=as_int(s.num_sats, "num_sats") if s.num_sats else 0,
+            num_sats=as_int(sats, "num_sats") if sats else 0,
             hdop=hdop,
             fix_time_s=fix_time_of_day(s.timestamp),
         )
@@ -121,11 +133,13 @@ def _decode_rmc(s: pynmea2.RMC, t: float, receiver: str) -> list[GnssMessage]:
     """
     if s.status != "A" or s.mode_indicator == "N":
         return []
-    if s.lat or s.lon or s.lat_dir or s.lon_dir:
-        lat_lon_deg(s)
-    if s.spd_over_grnd is None:
+    lat, lat_dir, lon, lon_dir = s.lat, s.lat_dir, s.lon, s.lon_dir
+    if lat or lon or lat_dir or lon_dir:
+        _lat_lon(lat, lat_dir, lon, lon_dir)
+    sog = s.spd_over_grnd
+    if sog is None:
         return []
-    speed = as_float(s.spd_over_grnd, "spd_over_grnd") * KNOT_MPS
+    speed = as_float(sog, "spd_over_grnd") * KNOT_MPS
     return _velocity(t, receiver, speed, s.true_course)
 
 
@@ -133,10 +147,11 @@ def _decode_vtg(s: pynmea2.VTG, t: float, receiver: str) -> list[GnssMessage]:
     """VTG → GnssVelocity unless the mode says the data are not valid."""
     if s.faa_mode == "N":
         return []
-    if s.spd_over_grnd_kmph is not None:
-        speed: float | None = as_float(s.spd_over_grnd_kmph, "speed_kmph") / 3.6
-    elif s.spd_over_grnd_kts is not None:
-        speed = as_float(s.spd_over_grnd_kts, "speed_kts") * KNOT_MPS
+    kmph = s.spd_over_grnd_kmph
+    if kmph is not None:
+        speed: float | None = as_float(kmph, "speed_kmph") / 3.6
+    elif (kts := s.spd_over_grnd_kts) is not None:
+        speed = as_float(kts, "speed_kts") * KNOT_MPS
     else:
         speed = None
     return _velocity(t, receiver, speed, s.true_track)
@@ -144,11 +159,12 @@ def _decode_vtg(s: pynmea2.VTG, t: float, receiver: str) -> list[GnssMessage]:
 
 def _decode_hdt(s: pynmea2.HDT, t: float, receiver: str) -> list[GnssMessage]:
     """HDT → GnssHeading when a heading is present."""
-    if s.heading is None:
+    heading_deg, ref = s.heading, s.hdg_true
+    if heading_deg is None:
         return []
-    if s.hdg_true not in ("T", ""):
-        raise DecodeError(f"HDT reference {s.hdg_true!r} is not T")
-    heading = angle_from_deg(as_float(s.heading, "heading"), "heading")
+    if ref not in ("T", ""):
+        raise DecodeError(f"HDT reference {ref!r} is not T")
+    heading = angle_from_deg(as_float(heading_deg, "heading"), "heading")
     return [GnssHeading(t, receiver, heading, "hdt", None)]
 
 

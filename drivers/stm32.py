@@ -76,6 +76,10 @@ SETPOINT = struct.Struct("<hhB")
 FEEDBACK = struct.Struct("<hhHHBB")
 HEARTBEAT = struct.Struct("<BBI")
 _LAYOUTS = {MsgId.SETPOINT: SETPOINT, MsgId.FEEDBACK: FEEDBACK, MsgId.HEARTBEAT: HEARTBEAT}
+_LAYOUT_OF_ID = {int(k): v for k, v in _LAYOUTS.items()}  # by the plain byte: no enum lookup
+_SP_ARMED = int(SetpointFlags.ARMED)
+_ST_ARMED = int(StatusFlags.ARMED)
+_ST_WATCHDOG = int(StatusFlags.WATCHDOG)
 
 
 def crc16(data: bytes) -> int:
@@ -99,7 +103,7 @@ def _centi(value: float, name: str) -> int:
 
 def encode_setpoint(sp: ActuatorSetpoint, seq: int) -> bytes:
     """Encode a SETPOINT frame (host → board)."""
-    flags = SetpointFlags.ARMED if sp.armed else SetpointFlags(0)
+    flags = _SP_ARMED if sp.armed else 0
     payload = SETPOINT.pack(
         _centi(sp.n_rps, "n_rps"), _centi(math.degrees(sp.rudder_rad), "rudder_deg"), flags
     )
@@ -108,11 +112,7 @@ def encode_setpoint(sp: ActuatorSetpoint, seq: int) -> bytes:
 
 def encode_feedback(fb: ActuatorFeedback, seq: int) -> bytes:
     """Encode a FEEDBACK frame (board → host)."""
-    status = StatusFlags(0)
-    if fb.armed:
-        status |= StatusFlags.ARMED
-    if fb.watchdog_tripped:
-        status |= StatusFlags.WATCHDOG
+    status = (_ST_ARMED if fb.armed else 0) | (_ST_WATCHDOG if fb.watchdog_tripped else 0)
     payload = FEEDBACK.pack(
         _centi(fb.n_rps, "n_rps"),
         _centi(math.degrees(fb.rudder_rad), "rudder_deg"),
@@ -176,10 +176,9 @@ def decode_body(body: bytes, t: float) -> tuple[int, Stm32Message]:
         raise ChecksumError("STM32 frame CRC mismatch")
     msg_id, seq = HEADER.unpack_from(body)
     payload = body[HEADER.size : -CRC.size]
-    try:
-        layout = _LAYOUTS[MsgId(msg_id)]
-    except ValueError as exc:
-        raise UnsupportedMessageError(f"unknown STM32 msg_id {msg_id:#04x}") from exc
+    layout = _LAYOUT_OF_ID.get(msg_id)
+    if layout is None:
+        raise UnsupportedMessageError(f"unknown STM32 msg_id {msg_id:#04x}")
     if len(payload) < layout.size:
         raise DecodeError(f"msg_id {msg_id:#04x} payload {len(payload)} < {layout.size} bytes")
     fields = layout.unpack_from(payload)
@@ -189,7 +188,7 @@ def decode_body(body: bytes, t: float) -> tuple[int, Stm32Message]:
             t=t,
             n_rps=n_c / 100.0,
             rudder_rad=math.radians(rudder_c / 100.0),
-            armed=bool(flags & SetpointFlags.ARMED),
+            armed=bool(flags & _SP_ARMED),
             seq=seq,
         )
     if msg_id == MsgId.FEEDBACK:
@@ -200,8 +199,8 @@ def decode_body(body: bytes, t: float) -> tuple[int, Stm32Message]:
             rudder_rad=math.radians(rudder_c / 100.0),
             supply_v=supply_mv / 1000.0,
             faults=ActuatorFault(faults),
-            armed=bool(status & StatusFlags.ARMED),
-            watchdog_tripped=bool(status & StatusFlags.WATCHDOG),
+            armed=bool(status & _ST_ARMED),
+            watchdog_tripped=bool(status & _ST_WATCHDOG),
             setpoint_seq=sp_seq,
         )
     version, node, uptime_ms = fields
