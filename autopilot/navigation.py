@@ -154,10 +154,13 @@ class _Heading:
     users: tuple[_Receiver, ...]
 
 
+_REAL = (int, float)
+
+
 def _finite(*values: object) -> bool:
     """True if every value is a real, finite number."""
     for v in values:
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        if isinstance(v, bool) or not isinstance(v, _REAL) or not math.isfinite(v):
             return False
     return True
 
@@ -174,19 +177,22 @@ def _angle_diff(a: float, b: float) -> float:
     return math.pi if d == -math.pi else d
 
 
-def _ls_slope(samples: list[tuple[float, float]]) -> float | None:
-    """Least-squares slope of (t, value) samples; None if the times do not spread."""
-    n = len(samples)
+def _ls_fit(times: list[float], values: list[float]) -> tuple[float, float, float] | None:
+    """(slope, mean of t − t_last, mean value) of a least-squares line through the samples;
+    None if the times do not spread (or the slope is not finite)."""
+    n = len(times)
     if n < 2:
         return None
-    t0 = samples[-1][0]
-    tm = sum(s[0] - t0 for s in samples) / n
-    vm = sum(s[1] for s in samples) / n
-    stt = sum((s[0] - t0 - tm) ** 2 for s in samples)
+    t0 = times[-1]
+    ts = [t - t0 for t in times]
+    tm = sum(ts) / n
+    vm = sum(values) / n
+    dts = [t - tm for t in ts]
+    stt = sum([d ** 2 for d in dts])
     if not stt > 1e-9:
         return None
-    slope = sum((s[0] - t0 - tm) * (s[1] - vm) for s in samples) / stt
-    return slope if math.isfinite(slope) else None
+    slope = sum([d * (v - vm) for d, v in zip(dts, values, strict=True)]) / stt
+    return (slope, tm, vm) if math.isfinite(slope) else None
 
 
 class Navigator:
@@ -553,9 +559,12 @@ class Navigator:
             return rx.vel_ne
         if not self._fresh(rx, t):
             return None
-        pts = [p for p in rx.track if p[0] >= rx.good_t - self.rate_window_s]
-        vn = _ls_slope([(p[0], p[1]) for p in pts])
-        ve = _ls_slope([(p[0], p[2]) for p in pts])
+        t_min = rx.good_t - self.rate_window_s
+        pts = [p for p in rx.track if p[0] >= t_min]
+        times = [p[0] for p in pts]
+        fit_n, fit_e = _ls_fit(times, [p[1] for p in pts]), _ls_fit(times, [p[2] for p in pts])
+        vn = None if fit_n is None else fit_n[0]
+        ve = None if fit_e is None else fit_e[0]
         if vn is None or ve is None or math.hypot(vn, ve) > _SPEED_MAX_MPS:
             return None
         return vn, ve
@@ -634,13 +643,10 @@ class Navigator:
         t_end = self._hist[-1][0]
         if t_end - self._hist[0][0] < 0.25 * self.rate_window_s:
             return None
-        samples = list(self._hist)
-        slope = _ls_slope(samples)
-        if slope is None:
+        fit = _ls_fit([s[0] for s in self._hist], [s[1] for s in self._hist])
+        if fit is None:
             return None
-        n = len(samples)
-        tm = sum(s[0] - t_end for s in samples) / n
-        vm = sum(s[1] for s in samples) / n
+        slope, tm, vm = fit
         psi_end = vm + slope * (0.0 - tm)
         return (t_end, psi_end, slope) if math.isfinite(psi_end) else None
 
