@@ -54,30 +54,35 @@ class TargetTrajectory:
             self._build_legs(duration_s)
 
     def _build_legs(self, duration_s: float) -> None:
-        """Integrate the legs on a fine grid (after the last leg: straight on, same speed)."""
+        """Integrate the legs on a fine grid (after the last leg: straight on, same speed).
+
+        On Python floats (numpy scalars cost microseconds each, and the grid has tens of
+        thousands of points), the arrays made at the end.
+        """
         spec = self.spec
         n = math.ceil(duration_s / GRID_DT_S) + 2
         t = np.arange(n) * GRID_DT_S
-        x = np.empty(n)
-        y = np.empty(n)
-        course = np.empty(n)
-        speed = np.empty(n)
-        rate = np.zeros(n)
-        accel = np.zeros(n)
-        ends = np.cumsum([leg.duration_s for leg in spec.legs])
+        x = [0.0] * n
+        y = [0.0] * n
+        course = [0.0] * n
+        speed = [0.0] * n
+        rate = [0.0] * n
+        accel = [0.0] * n
+        ends = np.cumsum([leg.duration_s for leg in spec.legs]).tolist()
         cruise = spec.speed_mps
-        x[0], y[0], course[0], speed[0] = spec.x_m, spec.y_m, spec.course_rad, spec.speed_mps
+        x[0], y[0], course[0], speed[0] = (float(spec.x_m), float(spec.y_m),
+                                           float(spec.course_rad), float(spec.speed_mps))
+        dv_max = spec.accel_mps2 * GRID_DT_S
         leg_i = 0
-        for k in range(n - 1):
-            tk = t[k]
-            while leg_i < len(spec.legs) and tk >= ends[leg_i] - 1e-9:
+        legs = spec.legs
+        for k, tk in enumerate(t[:-1].tolist()):
+            while leg_i < len(legs) and tk >= ends[leg_i] - 1e-9:
                 leg_i += 1
-            leg = spec.legs[leg_i] if leg_i < len(spec.legs) else None
+            leg = legs[leg_i] if leg_i < len(legs) else None
             if leg is not None and leg.kind != "stop" and leg.speed_mps is not None:
                 cruise = leg.speed_mps
             v_goal = 0.0 if (leg is not None and leg.kind == "stop") else cruise
-            dv = float(np.clip(v_goal - speed[k], -spec.accel_mps2 * GRID_DT_S,
-                               spec.accel_mps2 * GRID_DT_S))
+            dv = min(max(v_goal - speed[k], -dv_max), dv_max)  # np.clip on a scalar
             r = leg.turn_rate_rad_s if (leg is not None and leg.kind == "turn") else 0.0
             rate[k] = r
             accel[k] = dv / GRID_DT_S
@@ -88,6 +93,8 @@ class TargetTrajectory:
             course[k + 1] = course[k] + r * GRID_DT_S
             speed[k + 1] = speed[k] + dv
         rate[-1], accel[-1] = rate[-2], accel[-2]
+        x, y, course, speed, rate, accel = (np.array(a, dtype=float)
+                                            for a in (x, y, course, speed, rate, accel))
         self._t, self._x, self._y = t, x, y
         self._course, self._speed, self._rate, self._accel = course, speed, rate, accel
 
