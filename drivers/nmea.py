@@ -20,7 +20,6 @@ import re
 from collections.abc import Callable
 
 import pynmea2
-from pynmea2.nmea_utils import dm_to_sd
 
 from drivers.errors import DecodeError, InvalidValueError, UnsupportedMessageError
 from drivers.framing import StreamDecoder, as_float, as_int, parse_nmea, render_nmea
@@ -58,7 +57,7 @@ _QUALITY_TO_MODE = {  # NMEA 2.3+ FAA mode indicator
     FixQuality.RTK_FIXED: "R",
     FixQuality.RTK_FLOAT: "F",
 }
-_DM = re.compile(r"^\d{1,3}[0-5]\d\.\d+$")  # (d)ddmm.mmm with minutes < 60
+_DM = re.compile(r"^(\d{1,3})([0-5]\d\.\d+)$")  # (d)ddmm.mmm with minutes < 60
 
 
 def fix_time_of_day(value: object) -> float | None:
@@ -76,13 +75,18 @@ def lat_lon_deg(sentence: pynmea2.NMEASentence) -> tuple[float, float]:
 
 
 def _lat_lon(lat_dm: str, lat_dir: str, lon_dm: str, lon_dir: str) -> tuple[float, float]:
-    """`lat_lon_deg` of the four fields, each read once (pynmea2's field access is not free):
-    pynmea2's LatLonFix.latitude/longitude, dm_to_sd signed by the hemisphere."""
+    """`lat_lon_deg` of the four fields, each read once (pynmea2's field access is not free).
+
+    Degrees + minutes / 60, signed by the hemisphere: pynmea2's LatLonFix.latitude and
+    longitude (nmea_utils.dm_to_sd), on the digits the format check has already split.
+    """
     if lat_dir not in ("N", "S") or lon_dir not in ("E", "W"):
         raise DecodeError(f"hemisphere {lat_dir!r}/{lon_dir!r} is not N/S E/W")
-    if not (_DM.match(lat_dm) and _DM.match(lon_dm)):
+    m_lat, m_lon = _DM.match(lat_dm), _DM.match(lon_dm)
+    if not (m_lat and m_lon):
         raise DecodeError(f"position {lat_dm!r},{lon_dm!r} is not ddmm.mmm")
-    lat, lon = dm_to_sd(lat_dm), dm_to_sd(lon_dm)
+    lat = float(m_lat[1]) + float(m_lat[2]) / 60
+    lon = float(m_lon[1]) + float(m_lon[2]) / 60
     if lat_dir == "S":
         lat = -lat
     if lon_dir == "W":
@@ -287,7 +291,7 @@ def encode_rmc(
         *(_lat_lon_fields(lat_deg, lon_deg) if valid else ["", "", "", ""]),
         f"{sog_mps / KNOT_MPS:.3f}",
         "" if cog_rad is None else f"{deg_0_360(cog_rad, 2):.2f}",
-        "" if date is None else date.strftime("%d%m%y"),
+        "" if date is None else f"{date.day:02d}{date.month:02d}{date.year % 100:02d}",  # %d%m%y
         "",
         "",
         _QUALITY_TO_MODE[quality],

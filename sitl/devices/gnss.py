@@ -237,13 +237,13 @@ class GnssReceiverSim:
         gps_s = (self.utc_start - GPS_EPOCH).total_seconds() + GPS_LEAP_S
         return round((gps_s + self._utc_offset_s(t_s)) * 1000.0) % _WEEK_MS
 
-    def _position_error(self, t_s: float, q: FixQuality, w: np.ndarray) -> tuple[float, ...]:
+    def _position_error(self, t_s: float, q: FixQuality, w: list[float]) -> tuple[float, ...]:
         """Gauss-Markov position error (north, east, down) for an epoch at ``t_s``."""
         tau = self.noise.tau_s(q)
         gap = t_s - self._z_t
         a = math.exp(-gap / tau) if tau > 0.0 and math.isfinite(gap) else 0.0
         b = math.sqrt(1.0 - a * a)
-        w0, w1, w2 = w.tolist()
+        w0, w1, w2 = w
         z0, z1, z2 = self._z
         self._z = z = (a * z0 + b * w0, a * z1 + b * w1, a * z2 + b * w2)  # floats: no numpy
         self._z_t = t_s
@@ -255,7 +255,8 @@ class GnssReceiverSim:
     def epoch(self, t_s: float) -> bytes:
         """Everything the receiver sends for its epoch at ``t_s``."""
         self.epochs += 1
-        w = self.rng.standard_normal(6)  # position (3), velocity (2), heading (1)
+        # position (3), velocity (2), heading (1); as floats: numpy scalars cost per use
+        w = self.rng.standard_normal(6).tolist()
         q = self.quality_at(t_s)
         dn, de, dd = self._position_error(t_s, q, w[:3])
         if q != FixQuality.NONE and self._pending_jump is not None:
@@ -265,8 +266,8 @@ class GnssReceiverSim:
             dn, de = dn + self._offset_ne_m[0], de + self._offset_ne_m[1]
         truth = self.plant.antenna(self.antenna_xy_m, t_s, offset_ned_m=(dn, de, dd))
         sv = self.noise.velocity_sigma_mps
-        vn = truth.vel_n_mps + sv * float(w[3])
-        ve = truth.vel_e_mps + sv * float(w[4])
+        vn = truth.vel_n_mps + sv * w[3]
+        ve = truth.vel_e_mps + sv * w[4]
         sog = math.hypot(vn, ve)
         cog = math.atan2(ve, vn) if sog >= _COG_MIN_SPEED_MPS else None
         fix_time = self.fix_time_s(t_s)
@@ -285,7 +286,7 @@ class GnssReceiverSim:
                                       std_alt_m=sigma * self.noise.vertical_factor,
                                       fix_time_s=fix_time, talker=self.talker))
             if self.heading == "hdt":
-                out.append(encode_hdt(heading_rad=self._heading(t_s, q, float(w[5])),
+                out.append(encode_hdt(heading_rad=self._heading(t_s, q, w[5]),
                                       talker=self.talker))
         if self.protocol == "ubx":
             out.append(encode_nav_pvt(lat_deg=truth.lat_deg, lon_deg=truth.lon_deg,
@@ -295,7 +296,7 @@ class GnssReceiverSim:
                                       v_acc_m=sigma * self.noise.vertical_factor,
                                       s_acc_mps=sv))
         if self.heading == "relposned":
-            out.append(self._relposned(t_s, q, float(w[5])))
+            out.append(self._relposned(t_s, q, w[5]))
         return b"".join(out)
 
     def _heading(self, t_s: float, q: FixQuality, w: float) -> float | None:
