@@ -73,7 +73,7 @@ class _OrderedTimerHandle(asyncio.TimerHandle):
 
     def __init__(self, when: float, seq: int, callback: Any, args: Any,
                  loop: asyncio.AbstractEventLoop, context: Any = None) -> None:
-        super().__init__(when, callback, args, loop, context)
+        asyncio.TimerHandle.__init__(self, when, callback, args, loop, context)
         self._key = (when, seq)
 
     def __lt__(self, other: Any) -> bool:
@@ -85,7 +85,7 @@ class VirtualTimeEventLoop(asyncio.SelectorEventLoop):
 
     def __init__(self, start_s: float = 0.0) -> None:
         self.clock = VirtualClock(start_s)
-        self._timer_seq = itertools.count()
+        self._next_seq = itertools.count().__next__
         super().__init__(selector=_VirtualSelector(self.clock))
 
     def time(self) -> float:
@@ -97,10 +97,11 @@ class VirtualTimeEventLoop(asyncio.SelectorEventLoop):
         """asyncio's call_at, with a timer that breaks ties by scheduling order."""
         if when is None:
             raise TypeError("when cannot be None")
-        self._check_closed()  # type: ignore[attr-defined]
-        if self.get_debug():
+        if self._closed:  # type: ignore[attr-defined]
+            raise RuntimeError("Event loop is closed")
+        if self._debug:  # type: ignore[attr-defined]
             self._check_thread()  # type: ignore[attr-defined]
-        timer = _OrderedTimerHandle(when, next(self._timer_seq), callback, args, self, context)
+        timer = _OrderedTimerHandle(when, self._next_seq(), callback, args, self, context)
         if timer._source_traceback:
             del timer._source_traceback[-1]
         heapq.heappush(self._scheduled, timer)  # type: ignore[attr-defined]
