@@ -20,6 +20,7 @@ import argparse
 import asyncio
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -56,11 +57,20 @@ def yardstick_ms(path: Path | None) -> float | None:
     return float(out.split()[-1])
 
 
+CPU_S: list[float] = []
+"""CPU seconds (user + system) of each timed child, in order: on a shared box the wall
+time includes waiting for a core, the CPU time does not."""
+
+
 def _time(cmd: list[str], env: dict[str, str] | None = None) -> float:
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                    env=env)
-    return time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    CPU_S.append(r1.ru_utime - r0.ru_utime + r1.ru_stime - r0.ru_stime)
+    return wall
 
 
 def bytecode_env(pycache_dir: str | None) -> dict[str, str]:
@@ -97,9 +107,12 @@ def _split_run(scenario: str) -> tuple[float, float]:
     return res.metrics["wall_s"], float(res.step_ms.sum()) / 1000.0
 
 
-def _line(name: str, times: list[float], ys: float | None, target_s: float) -> str:
+def _line(name: str, times: list[float], ys: float | None, target_s: float,
+          cpu: list[float] | None = None) -> str:
     med = statistics.median(times)
     runs = ", ".join(f"{t:.2f}" for t in times)
+    if cpu:
+        runs += f"; CPU median {statistics.median(cpu):.2f} s"
     if ys is None:
         return f"{name}: median {med:.2f} s wall (runs: {runs}); no yardstick found"
     q = med * QUIET_YARDSTICK_MS / ys
@@ -131,9 +144,13 @@ def main() -> None:
             _time([*sim_cmd, "--out", str(Path(tmp) / "warm")], env)
             _time([*run_cmd, "--duration", "1"], env)
         y0 = yardstick_ms(ypath)
+        CPU_S.clear()
         sim = [_time([*sim_cmd[:-2], "--out", str(Path(tmp) / f"r{i}")], env)
                for i in range(args.runs)]
+        sim_cpu = CPU_S[:]
+        CPU_S.clear()
         run = [_time(run_cmd, env) for _ in range(args.runs)]
+        run_cpu = CPU_S[:]
         y1 = yardstick_ms(ypath)
     ys = None if y0 is None or y1 is None else (y0 + y1) / 2.0
     if ys is not None:
@@ -141,9 +158,10 @@ def main() -> None:
               f"{QUIET_YARDSTICK_MS} ms)")
     print("bytecode cache: " + ("none (every module compiled in every run)"
                                 if args.no_bytecode_cache else "written by an untimed run"))
-    print(_line(f"autopilot sim {args.scenario} --no-plots", sim, ys, SIM_TARGET_S))
-    print(_line(f"sitl run {args.scenario}", run, ys, RUN_TARGET_S))
-    report: dict[str, object] = {"yardstick_ms": ys, "sim_s": sim, "run_s": run}
+    print(_line(f"autopilot sim {args.scenario} --no-plots", sim, ys, SIM_TARGET_S, sim_cpu))
+    print(_line(f"sitl run {args.scenario}", run, ys, RUN_TARGET_S, run_cpu))
+    report: dict[str, object] = {"yardstick_ms": ys, "sim_s": sim, "run_s": run,
+                                 "sim_cpu_s": sim_cpu, "run_cpu_s": run_cpu}
     if not args.no_split:
         for name, fn in (("autopilot sim", _split_sim), ("sitl run", _split_run)):
             loop_s, ctrl_s = fn(args.scenario)
