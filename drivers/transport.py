@@ -393,9 +393,14 @@ class MemoryByteStream(ByteStream):
     async def read(self) -> bytes:
         """Return everything buffered (up to `READ_SIZE`), waiting if empty; b"" at EOF."""
         while True:
-            if self._rx.buf and not self._closed:
-                data = bytes(self._rx.buf[:READ_SIZE])
-                del self._rx.buf[:READ_SIZE]
+            buf = self._rx.buf
+            if buf and not self._closed:
+                if len(buf) <= READ_SIZE:  # the usual case: take it all, one copy
+                    data = bytes(buf)
+                    buf.clear()
+                    return data
+                data = bytes(buf[:READ_SIZE])
+                del buf[:READ_SIZE]
                 return data
             if self._rx.eof or self._closed:
                 return b""

@@ -234,9 +234,9 @@ class Stm32BoardSim:
     def feedback(self, t_s: float) -> ActuatorFeedback:
         """The FEEDBACK message for now: measured values (with sensor noise) and status."""
         self._update_state(t_s)
-        w = self.rng.standard_normal(2)
-        n = self.port.n_rps + self.n_noise_rps * float(w[0])
-        d = self.port.delta_rad + self.rudder_noise_rad * float(w[1])
+        w0, w1 = self.rng.standard_normal(2).tolist()
+        n = self.port.n_rps + self.n_noise_rps * w0
+        d = self.port.delta_rad + self.rudder_noise_rad * w1
         return ActuatorFeedback(
             t=t_s,
             n_rps=max(-_N_MSG_MAX_RPS, min(_N_MSG_MAX_RPS, n)),
