@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.optimize import brentq
 
 from mpc.environment import CALM, Environment
 from mpc.integrate import Trajectory, max_stable_step, simulate
@@ -60,6 +59,10 @@ def approach_n_rps(vessel: Vessel, speed_mps: float, env: Environment = CALM) ->
     lo = max(vessel.n_min_rps, 0.0)
     if surge(lo) >= 0.0:
         return lo
+    # Imported here: scipy.optimize costs ~0.3 s, and every `sitl` command imports this
+    # module (for ManoeuvreError) while only the manoeuvres need the root finder.
+    from scipy.optimize import brentq
+
     return float(brentq(surge, lo, vessel.n_max_rps, xtol=1e-10))
 
 
