@@ -80,6 +80,16 @@ def mavproxy(tmp_path: Path) -> Iterator[tuple[LinkThread, MavProxy]]:
         proxy.close()
 
 
+
+def _set_param(mp: MavProxy, server: LinkThread, name: str, value: float) -> None:
+    """`param set NAME VALUE` in MAVProxy, then wait (10 s at most) until the link has it."""
+    mp.send(f"param set {name} {value:g}")
+    deadline = time.monotonic() + 10.0
+    while server.call(lambda: server.params.get(name)) != value:
+        assert time.monotonic() < deadline, "MAVProxy's PARAM_SET never arrived"
+        time.sleep(0.1)
+
+
 def test_mavproxy_connects_reads_parameters_switches_modes_and_arms(
         mavproxy: tuple[LinkThread, MavProxy]) -> None:
     """MAVProxy sees the boat, names its mode, downloads and sets parameters, changes mode, arms."""
@@ -90,11 +100,7 @@ def test_mavproxy_connects_reads_parameters_switches_modes_and_arms(
     mp.expect(rf"Received {len(server.params)} parameters")
     mp.send("param show TRK_D1")
     mp.expect(r"TRK_D1\s+500")
-    mp.send("param set TRK_D1 450")  # queued by MAVProxy, sent from its idle loop
-    deadline = time.monotonic() + 10.0
-    while server.call(lambda: server.params.get("TRK_D1")) != 450.0:
-        assert time.monotonic() < deadline, "MAVProxy's PARAM_SET never arrived"
-        time.sleep(0.1)
+    _set_param(mp, server, "TRK_D1", 450.0)  # queued by MAVProxy, sent from its idle loop
     mp.send("param show TRK_D1")
     mp.expect(r"TRK_D1\s+450")
     mp.send("mode FOLLOW")
@@ -130,11 +136,7 @@ def test_mavproxy_shows_and_sets_integer_parameters(
     mp.expect(rf"Received {len(server.params)} parameters")
     mp.send("param show MPC_NP")
     assert re.search(r"MPC_NP\s+10(\.0)?\b", mp.expect(r"MPC_NP\s"))
-    mp.send("param set MPC_NP 12")
-    deadline = time.monotonic() + 10.0
-    while server.call(lambda: server.params.get("MPC_NP")) != 12:
-        assert time.monotonic() < deadline, "MAVProxy's PARAM_SET never arrived"
-        time.sleep(0.1)
+    _set_param(mp, server, "MPC_NP", 12)
     mp.send("param show FOLL_SYSID")
     mp.expect(r"FOLL_SYSID\s+0")
     mp.send("param show MPC_NP")
