@@ -638,8 +638,10 @@ class Bompc:
         """
         nc = n_moves.size
         hz = self._horizon(steps, None, nc)
+        one_sided = self.params.n_sensitivity == "one_sided"
         out, sens = self._predictor().roll_sens(self._start(own), own.n_rps, own.delta_rad,
-                                                n_moves, d_moves, hz, self._bias())
+                                                n_moves, d_moves, hz, self._bias(),
+                                                n_sens=not one_sided)
         if not np.all(np.isfinite(out)) or not np.all(np.isfinite(sens)):
             raise ArithmeticError("non-finite own-ship rollout or sensitivity")
         roll = _Rollout(out[:, 0], out[:, 1], out[:, 2], out[:, 3], out[:, 4], out[:, 5])
@@ -650,7 +652,7 @@ class Bompc:
         s_un[steps, nc - 1] = terminal_scale(self.params) * self._steady.slope(float(n_moves[-1]))
         s_pn = sens[:nc, 1:, 2].T.copy()
         s_pd = sens[nc:, 1:, 2].T.copy()
-        if self.params.n_sensitivity == "one_sided":
+        if one_sided:
             self._one_sided_n(own, n_moves, d_moves, roll, s_un, s_pn, lim.n_max)
         return roll, s_un, s_pn, s_ud, s_pd
 

@@ -238,12 +238,13 @@ def _roll(c, kx, ky, kn, s0, n0, d0, n_moves, d_moves, move_of_step, step_s, sub
 
 @njit(cache=True)
 def _roll_sens(c, kx, ky, kn, s0, n0, d0, n_moves, d_moves, move_of_step, step_s, subs,
-               bias, out, sens):
-    """Values (out, as _roll) and sens[i] = ∂out/∂z_i for z = (n moves, δ moves)."""
+               bias, first, out, sens):
+    """Values (out, as _roll) and sens[i] = ∂out/∂z_i for z = (n moves, δ moves), from
+    z_first on (rows before it are left as they are)."""
     _roll(c, kx, ky, kn, s0, n0, d0, n_moves, d_moves, move_of_step, step_s, subs, bias, out)
     nn = n_moves.size
     cbuf = np.empty(out.shape, dtype=np.complex128)
-    for i in range(nn + d_moves.size):
+    for i in range(first, nn + d_moves.size):
         zn = n_moves.astype(np.complex128)
         zd = d_moves.astype(np.complex128)
         if i < nn:
@@ -338,13 +339,17 @@ class Predictor:
 
     def roll_sens(self, s0: NDArray[np.float64], n0: float, d0: float,
                   n_moves: NDArray[np.float64], d_moves: NDArray[np.float64], hz: Horizon,
-                  bias: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The rollout and its exact sensitivities, (K, steps + 1, 6) for K = N_n + N_δ moves."""
+                  bias: NDArray[np.float64], n_sens: bool = True
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The rollout and its exact sensitivities, (K, steps + 1, 6) for K = N_n + N_δ moves;
+        with ``n_sens`` False the n moves' rows are zero (the caller takes them otherwise)."""
         n_moves = np.ascontiguousarray(n_moves, dtype=float)
         d_moves = np.ascontiguousarray(d_moves, dtype=float)
         out = np.empty((hz.steps + 1, 6))
-        sens = np.empty((n_moves.size + d_moves.size, hz.steps + 1, 6))
+        k = n_moves.size + d_moves.size
+        sens = np.empty((k, hz.steps + 1, 6)) if n_sens else np.zeros((k, hz.steps + 1, 6))
         _roll_sens(self._c, self._kx, self._ky, self._kn, s0, float(n0), float(d0), n_moves,
-                   d_moves, hz.move_of_step, hz.step_s, hz.substeps, bias, out, sens)
+                   d_moves, hz.move_of_step, hz.step_s, hz.substeps, bias,
+                   0 if n_sens else n_moves.size, out, sens)
         return out, sens
 
