@@ -84,6 +84,14 @@ class TargetConfig:
     mmsi: int = _f(0, ge=0, le=999_999_999, doc="AIS: MMSI to follow (0 = first seen)")
     radar_target: int = _f(0, ge=0, le=99, doc="radar: TTM target number (0 = first)")
     follow_sysid: int = _f(0, ge=0, le=255, doc="mavlink: FOLL_SYSID (0 = first seen)")
+    rate_hz: float = _f(0.0, ge=0.0, le=50.0,
+                        doc="expected report rate; 0 = the source's (radar 0.4, AIS 0.1, "
+                            "MAVLink 1)")
+    position_sigma_m: float = _f(0.0, ge=0.0, doc="1σ of a reported position; 0 = source's")
+    range_sigma_m: float = _f(0.0, ge=0.0, doc="radar: 1σ of range; 0 = 10 m")
+    bearing_sigma_deg: float = _f(0.0, ge=0.0, le=45.0, doc="radar: 1σ of bearing; 0 = 0.5°")
+    velocity_sigma_mps: float = _f(0.0, ge=0.0,
+                                   doc="1σ of AIS SOG or MAVLink velocity; 0 = source's")
 
 
 @dataclass(frozen=True)

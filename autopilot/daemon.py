@@ -35,6 +35,16 @@ from drivers.transport import MemoryHub, ReconnectingLink
 from mpc.vessel import load_vessel
 
 STATUS_FILE = "status.json"
+LINK_IDLE_PERIODS = 4.0
+"""A device link is deemed dead after this many of its device's report intervals of silence
+(three lost reports in a row are tolerated) ..."""
+LINK_IDLE_MIN_S = 5.0
+"""... and never sooner than this (fast devices: GNSS at 5-10 Hz, the board at 20 Hz)."""
+
+
+def link_idle_timeout_s(period_s: float) -> float:
+    """The idle timeout of a link whose device reports every ``period_s``."""
+    return max(LINK_IDLE_MIN_S, LINK_IDLE_PERIODS * period_s)
 
 
 class Daemon:
@@ -78,32 +88,36 @@ class Daemon:
             dec = GnssDecoder(name)
             self.decoders[f"gnss_{name}"] = dec
             self.links[f"gnss_{name}"] = self._link(rx.url, f"gnss_{name}",
-                                                    self._on_gnss_bytes(dec))
+                                                    self._on_gnss_bytes(dec), 1.0 / rx.rate_hz)
         if cfg.actuators.url:
             dec_b = Stm32Decoder()
             self.decoders["stm32"] = dec_b
             self.links["stm32"] = self._link(cfg.actuators.url, "stm32",
-                                             self._on_board_bytes(dec_b))
+                                             self._on_board_bytes(dec_b),
+                                             1.0 / cfg.actuators.setpoint_rate_hz)
         else:
             self.log.warning("device_not_configured", device="stm32")
         if cfg.target.source in ("ais", "radar") and cfg.target.url:
             dec_t = TargetDecoder(cfg.target.source)
             self.decoders["target"] = dec_t
             self.links["target"] = self._link(cfg.target.url, "target",
-                                              self._on_target_bytes(dec_t))
+                                              self._on_target_bytes(dec_t),
+                                              self.core.tracker.period_s)
         elif cfg.target.source == "mavlink" and cfg.target.url:
             # A dedicated MAVLink link from the target (its own radio); without a URL the
             # target's GLOBAL_POSITION_INT / FOLLOW_TARGET come over the ground-station links.
             self.links["target"] = self._link(cfg.target.url, "target",
-                                              self._on_mavlink_target_bytes())
+                                              self._on_mavlink_target_bytes(),
+                                              self.core.tracker.period_s)
 
-    def _link(self, url: str, name: str, on_data: Callable[[bytes, float], None]
-              ) -> ReconnectingLink:
+    def _link(self, url: str, name: str, on_data: Callable[[bytes, float], None],
+              period_s: float) -> ReconnectingLink:
+        """A reconnecting link, deemed dead after `link_idle_timeout_s` of its device's period."""
         def on_state(up: bool) -> None:
             self.log.info("device_link", device=name, connected=up)
 
         return ReconnectingLink(url, on_data, name=name, hub=self.hub, on_state=on_state,
-                                idle_timeout_s=5.0)
+                                idle_timeout_s=link_idle_timeout_s(period_s))
 
     def _on_gnss_bytes(self, dec: GnssDecoder) -> Callable[[bytes, float], None]:
         def feed(data: bytes, t: float) -> None:

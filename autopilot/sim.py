@@ -63,6 +63,7 @@ def sim_config_text(scenario: Any, controller: str, gcs: list[str], vessel_path:
         f"rate_hz = {float(scenario.gnss.rate_hz)}",
         "[actuators]", 'url = "memory:stm32"',
         "[target]", f"source = {_toml_str(source)}", 'url = "memory:target"',
+        *_target_source_lines(scenario.target_source),
         "[gcs]", f"endpoints = {json.dumps(gcs)}",
         "[control]", f"controller = {_toml_str(controller)}",
         f"period_s = {float(scenario.control_period_s)}",
@@ -72,6 +73,15 @@ def sim_config_text(scenario: Any, controller: str, gcs: list[str], vessel_path:
         "[logging]", 'dir = "."', f"rotate_mb = {float(rotate_mb)}", "keep = 1000",
     ]
     return "\n".join(lines) + "\n"
+
+
+def _target_source_lines(spec: Any) -> list[str]:
+    """The target source's rate and noise, as `sitl run`'s tracker takes them (0: default)."""
+    return [f"rate_hz = {float(spec.rate_hz)!r}",
+            f"position_sigma_m = {float(spec.position_sigma_m)!r}",
+            f"range_sigma_m = {float(spec.range_sigma_m)!r}",
+            f"bearing_sigma_deg = {math.degrees(spec.bearing_sigma_rad)!r}",
+            f"velocity_sigma_mps = {float(spec.velocity_sigma_mps)!r}"]
 
 
 _PARAM_OF_OVERRIDE = {"n_p": "MPC_NP", "n_c": "MPC_NC", "q1": "MPC_Q1", "r1": "MPC_R1",

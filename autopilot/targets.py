@@ -6,7 +6,9 @@ function), and `TargetTracker.track` at the control step. Selection follows the 
 source: AIS by MMSI, radar by TTM target number, MAVLink by system id; an id of 0 means the
 first one seen, forgotten after ``lose_after_s`` of silence (as ArduPilot's FOLL_SYSID). Other
 ids are ignored for control but kept in a small table of contacts for telemetry. The chosen
-target's positions go to `mpc.target_filter.TargetFilter` with the source's noise.
+target's reports go to `mpc.tracker.TargetFeed` (one measurement per fix, the source's
+measurement model, the IMM tracker): the same feed `sitl run` uses, so the evaluator and the
+daemon track the same way.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from dataclasses import dataclass
 
 from autopilot.config import TargetConfig
 from drivers.messages import TargetObservation
-from mpc.target_filter import TargetFilter, TargetFilterParams
+from mpc.tracker import SOURCE_PERIOD_S, SourceNoise, TargetFeed, TrackerParams
 from mpc.types import TargetTrack
 
 ToNed = Callable[[float, float], tuple[float, float] | None]
@@ -25,15 +27,23 @@ ToNed = Callable[[float, float], tuple[float, float] | None]
 ToGeodetic = Callable[[float, float], tuple[float, float, float] | None]
 """NED (x, y) in m → geodetic (lat°, lon°, alt m), None when it cannot."""
 
-POS_STD_M = {"mavlink": 0.05, "ais": 10.0, "radar": 5.0}
-"""1σ of one position by source: RTK over MAVLink, AIS's GNSS, radar's floor."""
-RADAR_RANGE_FRACTION = 0.01
-"""Radar position error grows with range: max(POS_STD_M["radar"], 1% of range)."""
-VEL_STD_MPS = {"mavlink": 0.05, "ais": 0.3, "radar": 0.5}
-"""1σ of a reported velocity by source (AIS SOG 0.1 kn / COG 0.1° steps, plus its GNSS)."""
-VELOCITY_SOURCES = ("ais", "mavlink")
-"""Sources whose SOG/COG go to the filter (a radar's are its own tracker's, not measured)."""
 CONTACTS_MAX = 32
+
+
+def source_period_s(target_cfg: TargetConfig) -> float:
+    """The interval the configured source is expected to report at (s)."""
+    if target_cfg.rate_hz > 0.0:
+        return 1.0 / target_cfg.rate_hz
+    return SOURCE_PERIOD_S.get(target_cfg.source, 1.0)
+
+
+def source_noise(target_cfg: TargetConfig) -> SourceNoise:
+    """The configured source's measurement noise (its defaults where the config gives 0)."""
+    return SourceNoise.for_source(
+        target_cfg.source, position_std_m=target_cfg.position_sigma_m,
+        range_std_m=target_cfg.range_sigma_m,
+        bearing_std_rad=math.radians(target_cfg.bearing_sigma_deg),
+        velocity_std_mps=target_cfg.velocity_sigma_mps)
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,27 +81,27 @@ class TargetTracker:
     def __init__(
         self,
         target_cfg: TargetConfig,
-        filter_params: TargetFilterParams | None = None,
+        filter_params: TrackerParams | None = None,
         lose_after_s: float = 10.0,
         *,
         to_ned: ToNed | None = None,
         to_geodetic: ToGeodetic | None = None,
     ) -> None:
-        """Track the configured source; ``filter_params`` None takes the source's noise."""
+        """Track the configured source with its noise; ``filter_params`` tunes the IMM."""
         self.cfg = target_cfg
         self.source = target_cfg.source
         self.lose_after_s = lose_after_s
         self._to_ned = to_ned
         self._to_geodetic = to_geodetic
-        self._params = filter_params or TargetFilterParams(
-            pos_std_m=POS_STD_M.get(self.source, 1.0),
-            vel_std_mps=VEL_STD_MPS.get(self.source, 0.2),
-        )
+        self._params = filter_params
+        self._noise = source_noise(target_cfg)
+        self.period_s = source_period_s(target_cfg)
+        """The source's expected report interval (config ``rate_hz``, else its default)."""
         configured = {"ais": target_cfg.mmsi, "radar": target_cfg.radar_target,
                       "mavlink": target_cfg.follow_sysid}.get(self.source, 0)
         self._follow = normalise_id(configured)
         self._selected: str | None = self._follow
-        self._filter = TargetFilter(self._params)
+        self._filter = self._new_feed()
         self._contacts: dict[str, Contact] = {}
         self.accepted = 0
         """Observations of the target taken by the filter."""
@@ -102,6 +112,9 @@ class TargetTracker:
         """Observations of other ids or other sources."""
         self.switches = 0
         """Times the followed id changed (first seen, forgotten, DO_FOLLOW)."""
+
+    def _new_feed(self) -> TargetFeed:
+        return TargetFeed(self.source, self._noise, self._params, period_s=self.period_s)
 
     # ---- selection -----------------------------------------------------------------------
 
@@ -124,9 +137,9 @@ class TargetTracker:
 
     def _select(self, target_id: str | None) -> None:
         """Start over on another id: a fresh filter, the old one's counts kept."""
-        self._resets += self._filter.resets
-        self._filter_rejected += self._filter.rejected
-        self._filter = TargetFilter(self._params)
+        self._resets += self._filter.imm.counts.restarts
+        self._filter_rejected += self._filter.imm.counts.rejected
+        self._filter = self._new_feed()
         self._selected = target_id
         self.switches += 1
 
@@ -185,88 +198,51 @@ class TargetTracker:
         if target_id != self._selected:
             self.ignored += 1
             return False
-        xy = self._position(obs, own_xy, to_ned or self._to_ned)
-        if xy is None:
+        if not self._usable(obs, own_xy, to_ned or self._to_ned):
+            self._rejected += 1
             return False
-        vel = self._velocity(obs)
-        std = self._pos_std(obs, own_xy, xy)
-        ok = self._filter.update(obs.t, xy[0], xy[1], vel[0] if vel else None,
-                                 vel[1] if vel else None, pos_std_m=std)
+        ok = self._filter.update(obs, own_xy, to_ned or self._to_ned)
         if ok:
             self.accepted += 1
         return ok
 
-    def _position(self, obs: TargetObservation, own_xy: tuple[float, float] | None,
-                  to_ned: ToNed | None) -> tuple[float, float] | None:
-        """The observation in NED: from lat/lon, else from range/bearing off own ship."""
-        xy: tuple[float, float] | None
+    @staticmethod
+    def _usable(obs: TargetObservation, own_xy: tuple[float, float] | None,
+                to_ned: ToNed | None) -> bool:
+        """False for a report whose position cannot be used (absurd, or nothing to place it)."""
         if obs.lat_deg is not None or obs.lon_deg is not None:
             lat, lon = obs.lat_deg, obs.lon_deg
-            if (to_ned is None or lat is None or lon is None or not _finite(lat, lon)
-                    or not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0)):
-                self._rejected += 1
-                return None
-            xy = to_ned(float(lat), float(lon))
-        elif obs.range_m is not None or obs.bearing_rad is not None:
+            return (to_ned is not None and lat is not None and lon is not None
+                    and _finite(lat, lon) and -90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0)
+        if obs.range_m is not None or obs.bearing_rad is not None:
             rng, brg = obs.range_m, obs.bearing_rad
-            if (own_xy is None or rng is None or brg is None or not _finite(rng, brg, *own_xy)
-                    or not 0.0 <= rng <= 1.0e6):
-                self._rejected += 1
-                return None
-            # Range and true bearing from own ship (clockwise from north), as TTM gives them.
-            xy = (own_xy[0] + rng * math.cos(brg), own_xy[1] + rng * math.sin(brg))
-        else:
-            return None  # a static report (a name): heard, nothing to filter
-        if xy is None or not _finite(*xy):
-            self._rejected += 1
-            return None
-        return float(xy[0]), float(xy[1])
-
-    def _velocity(self, obs: TargetObservation) -> tuple[float, float] | None:
-        """Reported SOG/COG as N/E velocity, for the sources that measure it.
-
-        A radar's course and speed are its own tracker's output, not a measurement, so
-        they are not fused fix after fix; they are taken only while this filter's own
-        velocity is less certain than the radar's (at start, or after a reset), which would
-        otherwise begin with no velocity and mislead the guidance for tens of seconds.
-        """
-        sog, cog = obs.sog_mps, obs.cog_rad
-        measured = (self.source in VELOCITY_SOURCES
-                    or self._filter.velocity_std_mps > VEL_STD_MPS.get(self.source, 0.5))
-        if not measured or sog is None or cog is None:
-            return None
-        if not _finite(sog, cog) or not 0.0 <= sog <= 100.0 or abs(cog) > 4.0 * math.pi:
-            return None
-        return sog * math.cos(cog), sog * math.sin(cog)
-
-    def _pos_std(self, obs: TargetObservation, own_xy: tuple[float, float] | None,
-                 xy: tuple[float, float]) -> float:
-        """1σ of this observation's position: by source, growing with range for radar."""
-        base = POS_STD_M.get(self.source, self._params.pos_std_m)
-        if self.source != "radar":
-            return base
-        rng = obs.range_m if _finite(obs.range_m) else None
-        if rng is None and own_xy is not None and _finite(*own_xy):
-            rng = math.hypot(xy[0] - own_xy[0], xy[1] - own_xy[1])
-        return max(base, RADAR_RANGE_FRACTION * rng) if rng is not None else base
+            return (own_xy is not None and rng is not None and brg is not None
+                    and _finite(rng, brg, *own_xy) and 0.0 <= rng <= 1.0e6)
+        return True  # a static report (a name): heard, nothing to track
 
     # ---- output --------------------------------------------------------------------------
 
     @property
     def rejected(self) -> int:
         """Observations of the target refused: unusable, out of order, or outside the gate."""
-        return self._rejected + self._filter_rejected + self._filter.rejected
+        return (self._rejected + self._filter_rejected + self._filter.imm.counts.rejected
+                + self._filter.unusable)
 
     @property
     def resets(self) -> int:
-        """Times the filter restarted on a target that jumped (see TargetFilterParams)."""
-        return self._resets + self._filter.resets
+        """Times the track restarted on a target the gate kept refusing (mpc.tracker)."""
+        return self._resets + self._filter.imm.counts.restarts
+
+    @property
+    def duplicates(self) -> int:
+        """Reports dropped as a second sentence of one fix (a sweep's TLL after its TTM)."""
+        return self._filter.duplicates
 
     def age_s(self, t: float) -> float:
         """Seconds since the target's last accepted observation (inf if none)."""
-        if not self._filter.initialised or not _finite(t):
+        if not self._filter.imm.started or not _finite(t):
             return math.inf
-        return max(0.0, t - self._filter.last_update_s)
+        return max(0.0, t - self._filter.imm.last_update_s)
 
     def valid(self, t: float) -> bool:
         """True while the target has been seen within ``lose_after_s``."""

@@ -40,6 +40,7 @@ from drivers.messages import (
 from mpc.bompc import Bompc, BompcParams
 from mpc.controllers import build_controller
 from mpc.guidance import GuidanceParams, Zone
+from mpc.tracker import track_timeout_s
 from mpc.types import Controller, OwnShip, Setpoint, StepStatus, TargetTrack
 from mpc.vessel import Vessel
 
@@ -53,6 +54,7 @@ FEEDBACK_TOLERANCE_RPS = 0.25
 FEEDBACK_TOLERANCE_RAD = math.radians(5.0)
 FEEDBACK_DISAGREE_S = 3.0
 """The board's measured n/δ may lag the setpoint; disagreeing longer than this is a fault."""
+
 
 
 @dataclass(frozen=True, slots=True)
@@ -84,7 +86,8 @@ class VehicleCore:
         fs = cfg.failsafe
         self.nav = Navigator(cfg.gnss, timeout_s=fs.gnss_timeout_s,
                              heading_timeout_s=fs.heading_timeout_s, origin=origin)
-        self.tracker = TargetTracker(cfg.target, lose_after_s=fs.target_timeout_s)
+        self.tracker = TargetTracker(cfg.target)
+        self.tracker.lose_after_s = self.target_timeout_s(fs.target_timeout_s)
         self.feedback: Topic[ActuatorFeedback] = Topic("actuator_feedback", 10.0)
         self.gcs_heartbeat: Topic[int] = Topic("gcs_heartbeat", 1.0)
         self.monitor = FailsafeMonitor()
@@ -183,14 +186,19 @@ class VehicleCore:
         c.guidance = self._guidance()
         if isinstance(c, Bompc):
             c.set_params(self._bompc_params())
-        self.tracker.lose_after_s = float(self._p("FS_TGT_TMO"))
+        self.tracker.lose_after_s = self.target_timeout_s(float(self._p("FS_TGT_TMO")))
+
+    def target_timeout_s(self, fs_tgt_tmo_s: float) -> float:
+        """The Target failsafe's timeout: FS_TGT_TMO, but never under TRACK_TIMEOUT_PERIODS
+        (3) of the source's report interval (a 0.2 Hz radar: 15 s, whatever FS_TGT_TMO says)."""
+        return track_timeout_s(self.tracker.period_s, fs_tgt_tmo_s)
 
     def settings(self) -> Settings:
         """The failsafe settings from the FS_* parameters."""
         return Settings(
             gnss_timeout_s=float(self._p("FS_GNSS_TMO")),
             heading_timeout_s=float(self._p("FS_HDG_TMO")),
-            target_timeout_s=float(self._p("FS_TGT_TMO")),
+            target_timeout_s=self.target_timeout_s(float(self._p("FS_TGT_TMO"))),
             actuator_timeout_s=float(self._p("FS_ACT_TMO")),
             gcs_timeout_s=float(self._p("FS_GCS_TMO")),
             gcs_action=Action.HOLD if int(self._p("FS_GCS_ACT")) == 1 else Action.WARN,

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 
 @dataclass(frozen=True, slots=True)
@@ -40,6 +40,26 @@ class TargetTrack:
     speed_mps: float
     speed_rate_mps2: float = 0.0
     turn_rate_rad_s: float = 0.0
+    covariance: Any = None
+    """4×4 covariance of [x, y, v_n, v_e] (NED m, m/s), or None where it is not known."""
+    forecast: TargetForecast | None = None
+    """The tracker's forecast over the horizon with its covariance, or None."""
+    coasting: bool = False
+    """True while no fix has come for longer than the source's reports allow (dead reckoning)."""
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class TargetForecast:
+    """The target's forecast position: index 0 is ``t0_s``, index j is t0 + j·dt_s."""
+
+    t0_s: float
+    dt_s: float
+    x_m: Any
+    """(n + 1) NED north positions (m)."""
+    y_m: Any
+    """(n + 1) NED east positions (m)."""
+    pos_cov: Any
+    """(n + 1) × 2 × 2 covariance of the positions (m²)."""
 
 
 class StepStatus(enum.Enum):

@@ -1,11 +1,17 @@
 """Closed-loop evaluator: controller + plant + target, no daemon (``sitl run``).
 
-The plant is the MMG truth model with its own vessel parameters (the scenario may perturb
-the controller's copy), wind and current, and the actuators' rate limits and lag
-(mpc.actuators.step_actuators). It steps at the scenario's dt_s; the controller runs every
-control_period_s on noisy own-ship data (GNSS-like) and on the TargetFilter's track of
-noisy target fixes. All randomness comes from one seeded numpy Generator, so a seed gives
-the same run. Wall-clock time is measured (perf_counter) and never used for control.
+The plant is `sitl.plant.Plant`: the MMG truth model with its own vessel parameters (the
+scenario may perturb the controller's copy), wind and current, its actuators moved by
+mpc.actuators.step_actuators. It steps at the scenario's dt_s; the controller runs every
+control_period_s on noisy own-ship data (GNSS-like) and on the target's track. The target
+path is the daemon's: `sitl.devices.target.TargetSim` encodes each report as the real source
+does (AIS, TTM + TLL, MAVLink), the driver's decoder reads it back, and `mpc.tracker.
+TargetFeed` makes one measurement per fix for the IMM tracker, with the source noise
+`autopilot sim` writes into the daemon's config. The scenario's target faults are applied;
+a fault the evaluator cannot simulate refuses the file (`simulated_faults`). All randomness
+comes from one SeedSequence, spawned as sitl.world.World spawns it, so a seed gives the same
+run and the same target noise as ``autopilot sim``. Wall-clock time is measured
+(perf_counter) and never used for control.
 """
 
 from __future__ import annotations
@@ -21,18 +27,16 @@ from numpy.typing import NDArray
 
 from mpc.controllers import build_controller
 from mpc.guidance import in_zone, optimal_distance, stern_angle
-from mpc.target_filter import TargetFilter, TargetFilterParams
-from mpc.types import Controller, OwnShip, StepStatus
+from mpc.tracker import SourceNoise, TargetFeed, track_timeout_s
+from mpc.types import Controller, OwnShip, StepStatus, TargetTrack
+from sitl.devices.target import TargetSim
 from sitl.metrics import compute_metrics
-from sitl.scenario import (
-    Scenario,
-    ScenarioError,
-    load_scenario,
-    perturb_vessel,
-    resolve_vessel_path,
-    with_overrides,
-)
-from sitl.target import TargetSensor, TargetTrajectory
+from sitl.plant import Plant, scenario_environment, scenario_vessels, start_state
+from sitl.scenario import FaultSpec, Scenario, ScenarioError, load_scenario, with_overrides
+from sitl.target import TargetTrajectory
+
+TRAJECTORY_MARGIN_S = 60.0
+"""The target's track is built this far past the run (as sitl.world's)."""
 
 SERIES_KEYS = (
     "t_s", "x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_rad_s",
@@ -59,50 +63,6 @@ class RunResult:
     notes: list[str] = field(default_factory=list)
 
 
-def _vessels(scenario: Scenario) -> tuple[Any, Any]:
-    """The controller's vessel and the plant's (perturbed) vessel."""
-    from mpc.vessel import VesselFileError, load_vessel
-
-    out = []
-    for key, name in (("controller", scenario.vessel.controller),
-                      ("plant", scenario.vessel.plant)):
-        try:
-            out.append(load_vessel(resolve_vessel_path(scenario.source, name)))
-        except VesselFileError as exc:
-            raise ScenarioError(f"scenario {scenario.source}: [vessel] {key}: {exc}") from None
-    return out[0], perturb_vessel(out[1], scenario.vessel.plant_perturb)
-
-
-def _environment(scenario: Scenario) -> Any:
-    from mpc.environment import Environment
-
-    e = scenario.environment
-    return Environment(e.wind_speed_mps, e.wind_from_rad, e.current_speed_mps, e.current_to_rad)
-
-
-def _filter_params(scenario: Scenario) -> TargetFilterParams:
-    """The target filter's noise model, matched to the scenario's source."""
-    s = scenario.target_source
-    pos = math.hypot(s.position_sigma_m, s.range_sigma_m)
-    return TargetFilterParams(pos_std_m=max(pos, 0.01), vel_std_mps=max(s.velocity_sigma_mps,
-                                                                        0.01))
-
-
-def _shaft_power(vessel: Any, env: Any, state: NDArray[np.float64], n: float) -> float:
-    """Shaft power 2π n Q (all propellers) if K_Q is known, else thrust × speed through water."""
-    from mpc.mmg import propeller_thrust_torque
-
-    u, v, r, psi = float(state[0]), float(state[1]), float(state[2]), float(state[5])
-    if env.current_speed_mps != 0.0:  # the propeller works on the velocity through the water
-        cn, ce = env.current_ne_mps()
-        u -= cn * math.cos(psi) + ce * math.sin(psi)
-        v -= -cn * math.sin(psi) + ce * math.cos(psi)
-    thrust, torque = propeller_thrust_torque(u, v, r, n, vessel)
-    if torque is not None:
-        return 2.0 * math.pi * n * float(torque)
-    return float(thrust) * max(u, 0.0)
-
-
 def run_scenario(
     scenario: Scenario | str, controller: str = "bompc", *, seed: int | None = None,
     duration_s: float | None = None, controller_obj: Controller | None = None,
@@ -112,8 +72,9 @@ def run_scenario(
     sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
     sc = with_overrides(sc, seed=seed, duration_s=duration_s)
     wall0 = time.perf_counter()
-    v_ctrl, v_plant = _vessels(sc)
-    env = _environment(sc)
+    simulated_faults(sc)  # refuse a fault the evaluator cannot act on, before any work
+    v_ctrl, v_plant = scenario_vessels(sc)
+    env = scenario_environment(sc)
     if controller_obj is None:
         kwargs = {**sc.overrides_for(controller), **overrides}
         if controller == "pid":
@@ -126,106 +87,224 @@ def run_scenario(
 
 def _simulate(sc: Scenario, name: str, ctrl: Controller, v_ctrl: Any, v_plant: Any, env: Any,
               wall0: float) -> RunResult:
-    """The closed loop itself (see the module docstring)."""
-    from mpc.actuators import step_actuators
-    from mpc.integrate import rk4_step
-    from sitl.plant import start_state
-
-    ss = np.random.SeedSequence(sc.seed)
-    rng_gnss, rng_target = (np.random.Generator(np.random.PCG64(s)) for s in ss.spawn(2))
-    dt = sc.dt_s
-    n_steps = round(sc.duration_s / dt)
-    per_ctrl = round(sc.control_period_s / dt)
-    trajectory = TargetTrajectory(sc.target, sc.duration_s + sc.control_period_s)
-    # Fixes from before t = 0: the target is already tracked when the controller engages.
-    sensor = TargetSensor(sc.target_source, trajectory, rng_target,
-                          start_s=-sc.target_source.warmup_s)
-    tfilter = TargetFilter(_filter_params(sc))
-
-    # Start: placed relative to the target (angle off its stern, + to its port side).
-    state, n_act = start_state(sc, v_plant, trajectory)
-    delta_act = 0.0
-
-    cols = {k: np.full(n_steps + 1, np.nan) for k in SERIES_KEYS}
-    n_ctrl = n_steps // per_ctrl + 1
-    step_ms = np.empty(n_ctrl)
-    k_ctrl = 0
-    held = 0
-    cmd_n, cmd_delta = n_act, delta_act
-    sp_psi_h = sp_u_h = math.nan
-    est = (math.nan, math.nan, math.nan, math.nan)
-    gn = sc.gnss
-    gnss_period = 1.0 / gn.rate_hz
-
-    for k in range(n_steps + 1):
-        t = k * dt
-        u, v, r, x, y, psi = (float(s) for s in state)
-        # Target fixes due by now go into the filter (radar sees from own ship's position).
-        for t_fix in sensor.due(t):
-            # Own ship at the fix time (straight-line back-extrapolation; exact at t_fix = t).
-            ox = x + (t_fix - t) * (u * math.cos(psi) - v * math.sin(psi))
-            oy = y + (t_fix - t) * (u * math.sin(psi) + v * math.cos(psi))
-            fix = sensor.observe(t_fix, ox, oy)
-            pos_std = None
-            if sc.target_source.bearing_sigma_rad > 0.0:
-                rng_fix = math.hypot(fix.x_m - ox, fix.y_m - oy)
-                pos_std = math.hypot(sc.target_source.range_sigma_m,
-                                     rng_fix * sc.target_source.bearing_sigma_rad,
-                                     sc.target_source.position_sigma_m)
-            tfilter.update(fix.t_s, fix.x_m, fix.y_m, fix.vel_n_mps, fix.vel_e_mps,
-                           pos_std_m=pos_std)
-
-        if k % per_ctrl == 0 and k < n_steps:
-            track = tfilter.track(t)
-            # GNSS-like own-ship data from the latest epoch at or before t.
-            t_epoch = math.floor(t / gnss_period + 1e-9) * gnss_period
-            j = min(k, round(t_epoch / dt))
-            own_t = (cols["u_mps"][j], cols["v_mps"][j], cols["r_rad_s"][j],
-                     cols["x_m"][j], cols["y_m"][j], cols["psi_rad"][j]) if j < k else (
-                u, v, r, x, y, psi)
-            e = rng_gnss.standard_normal(6)
-            own = OwnShip(
-                t_s=t,
-                x_m=own_t[3] + gn.position_sigma_m * e[0],
-                y_m=own_t[4] + gn.position_sigma_m * e[1],
-                psi_rad=own_t[5] + gn.heading_sigma_rad * e[2],
-                u_mps=own_t[0] + gn.velocity_sigma_mps * e[3],
-                v_mps=own_t[1] + gn.velocity_sigma_mps * e[4],
-                r_rad_s=own_t[2] + gn.yaw_rate_sigma_rad_s * e[5],
-                n_rps=n_act, delta_rad=delta_act,
-            )
-            if k == 0:
-                ctrl.reset(own)
-            if track is not None:
-                t0 = time.perf_counter()
-                sp = ctrl.step(own, track)
-                step_ms[k_ctrl] = (time.perf_counter() - t0) * 1000.0
-                k_ctrl += 1
-                if sp.status is StepStatus.HELD or not (math.isfinite(sp.n_rps)
-                                                        and math.isfinite(sp.delta_rad)):
-                    held += 1
-                if math.isfinite(sp.n_rps) and math.isfinite(sp.delta_rad):
-                    cmd_n, cmd_delta = sp.n_rps, sp.delta_rad
-                sp_psi_h, sp_u_h = sp.desired_heading_rad, sp.desired_speed_mps
-                est = (track.x_m, track.y_m, track.course_rad, track.speed_mps)
-
-        tgt = trajectory.state(t)
-        _record(cols, k, t, state, n_act, delta_act, cmd_n, cmd_delta, tgt, est,
-                sp_psi_h, sp_u_h, _shaft_power(v_plant, env, state, n_act))
-        if k == n_steps:
+    """The closed loop itself (see the module docstring), one plant step at a time."""
+    loop = _Loop(sc, ctrl, v_plant, env)
+    for k in range(loop.n_steps + 1):
+        t = k * sc.dt_s
+        loop.target.advance(t)
+        if k % loop.per_ctrl == 0 and k < loop.n_steps:
+            loop.control(k, t)
+        loop.record(k, t)
+        if k == loop.n_steps:
             break
-        n_act, delta_act = step_actuators(cmd_n, cmd_delta, n_act, delta_act, dt, v_plant)
-        state = np.asarray(rk4_step(state, n_act, delta_act, dt, v_plant, env), dtype=float)
-
-    _geometry(cols, sc)
+        loop.step(k)
+    geometry(loop.cols, sc)
     wall = time.perf_counter() - wall0
-    steps = step_ms[:k_ctrl]
-    metrics = compute_metrics(cols, sc.zone, step_ms=steps, wall_s=wall, held_steps=held)
-    notes = []
-    if sc.faults:
-        notes.append(f"{len(sc.faults)} fault(s) in the scenario were not injected "
-                     "(the evaluator does not act on faults yet)")
-    return RunResult(sc, name, sc.seed, cols, metrics, steps, held, notes)
+    steps = loop.step_ms[:loop.k_ctrl]
+    metrics = compute_metrics(loop.cols, sc.zone, step_ms=steps, wall_s=wall,
+                              held_steps=loop.held)
+    return RunResult(sc, name, sc.seed, loop.cols, metrics, steps, loop.held, loop.notes)
+
+
+def simulated_faults(sc: Scenario) -> tuple[FaultSpec, ...]:
+    """The scenario's faults, if `sitl run` can act on them all; else ScenarioError.
+
+    The evaluator simulates the target's reports, so it acts on ``target_silent`` (and its
+    alias ``target_outage``) and ``target_jump``; GNSS, board, ground-station and controller
+    faults need the daemon (``autopilot sim``).
+    """
+    for i, fault in enumerate(sc.faults):
+        if fault.kind not in TARGET_FAULTS:
+            raise ScenarioError(
+                f"scenario {sc.source}: [[faults]][{i}] kind {fault.kind!r} is not simulated "
+                f"by `sitl run` (only {', '.join(TARGET_FAULTS)}); run it with `autopilot sim`")
+    return tuple(sorted(sc.faults, key=lambda f: f.time_s))
+
+
+TARGET_FAULTS = ("target_silent", "target_outage", "target_jump")
+"""Fault kinds `sitl run` acts on: the ones on the target's reports."""
+
+
+class _TargetLink:
+    """The target's reports as the daemon gets them: TargetSim's bytes, the driver's decoder,
+    then `mpc.tracker.TargetFeed` with the scenario's source noise (the daemon's config
+    written by `autopilot sim` carries the same numbers)."""
+
+    def __init__(self, sc: Scenario, trajectory: TargetTrajectory, plant: Plant,
+                 rng: np.random.Generator) -> None:
+        from drivers.targets import TargetDecoder
+
+        spec = sc.target_source
+        self.plant = plant
+        self.sim = TargetSim(spec, trajectory, plant, rng)
+        self.feed = TargetFeed(spec.kind, scenario_source_noise(spec),
+                               period_s=1.0 / spec.rate_hz)
+        self.timeout_s = track_timeout_s(self.feed.period_s)
+        self.faults = list(simulated_faults(sc))
+        self._decode: Any
+        if spec.kind == "mavlink":
+            self._decode = _mavlink_decoder()
+        else:
+            dec = TargetDecoder(spec.kind)
+            self._decode = dec.feed
+        self._k = 0
+
+    def advance(self, t: float) -> None:
+        """Send and take every report due by ``t`` (at k / rate_hz, as TargetSim serves them)."""
+        period = self.sim.period_s
+        while self._k * period <= t + 1e-9:
+            t_r = self._k * period
+            self._k += 1
+            while self.faults and self.faults[0].time_s <= t_r + 1e-9:
+                fault = self.faults.pop(0)
+                if fault.kind == "target_jump":
+                    p = dict(fault.params)
+                    self.sim.jump(float(p.get("dx_m", 20.0)), float(p.get("dy_m", 0.0)))
+                else:
+                    self.sim.silent(fault.duration_s, at_s=fault.time_s)
+            if self.sim.silent_at(t_r):
+                continue
+            data = self.sim.report(t_r)
+            own = self.plant.state_at(t_r)
+            for obs in self._decode(data, t_r):
+                self.feed.update(obs, (own[3], own[4]), self._to_ned)
+
+    def _to_ned(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+        x, y, _ = self.plant.from_geodetic(lat_deg, lon_deg)
+        return x, y
+
+    def track(self, t: float) -> TargetTrack | None:
+        """The track at t, None before it exists or once older than the Target timeout."""
+        tr = self.feed.track(t)
+        if tr is None or t - self.feed.imm.last_update_s > self.timeout_s:
+            return None
+        return tr
+
+
+def _mavlink_decoder() -> Any:
+    """Bytes → target observations, as the daemon's dedicated MAVLink target link does."""
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from drivers.mavlink_target import MavlinkTargetDecoder
+
+    mav = mavlink2.MAVLink(None)
+    mav.robust_parsing = True
+    dec = MavlinkTargetDecoder()
+    wanted = {mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink2.MAVLINK_MSG_ID_FOLLOW_TARGET}
+
+    def decode(data: bytes, t: float) -> list[Any]:
+        out: list[Any] = []
+        for msg in mav.parse_buffer(data) or []:
+            if msg.get_msgId() in wanted:
+                out += dec.decode(msg, t)
+        return out
+
+    return decode
+
+
+def scenario_source_noise(spec: Any) -> SourceNoise:
+    """The tracker's noise for a scenario's target source (0 = the source's default)."""
+    return SourceNoise.for_source(spec.kind, position_std_m=spec.position_sigma_m,
+                                  range_std_m=spec.range_sigma_m,
+                                  bearing_std_rad=spec.bearing_sigma_rad,
+                                  velocity_std_mps=spec.velocity_sigma_mps)
+
+
+class _Loop:
+    """State of one closed-loop run: plant, target link, controller, own-ship noise, series.
+
+    The controller engages at the first control step with a target track, as the operator
+    of ``autopilot sim`` selects FOLLOW once the target is tracked; until then, and while the
+    track is lost (older than the Target failsafe's timeout: the daemon's HOLD), the
+    propeller holds the start speed and the rudder is centred, or both stop once lost.
+    """
+
+    def __init__(self, sc: Scenario, ctrl: Controller, v_plant: Any, env: Any) -> None:
+        self.sc = sc
+        self.ctrl = ctrl
+        # The same streams as sitl.world.World: bow GNSS, stern GNSS, board, target.
+        rng_gnss, _, _, rng_target = (np.random.Generator(np.random.PCG64(s))
+                                      for s in np.random.SeedSequence(sc.seed).spawn(4))
+        self.rng_gnss = rng_gnss
+        self.n_steps = round(sc.duration_s / sc.dt_s)
+        self.per_ctrl = round(sc.control_period_s / sc.dt_s)
+        self.trajectory = TargetTrajectory(sc.target, sc.duration_s + TRAJECTORY_MARGIN_S)
+        self.plant = Plant(v_plant, env, state0=(0.0,) * 6)
+        state0, n0 = start_state(sc, v_plant, self.trajectory)
+        self.plant.state, self.plant.n_rps = state0, n0
+        self.target = _TargetLink(sc, self.trajectory, self.plant, rng_target)
+        self.cols = {k: np.full(self.n_steps + 1, np.nan) for k in SERIES_KEYS}
+        self.step_ms = np.empty(self.n_steps // self.per_ctrl + 1)
+        self.k_ctrl = 0
+        self.held = 0
+        self.cmd = (n0, 0.0)
+        self.engaged = False
+        self.lost = False
+        self.sp = (math.nan, math.nan)
+        self.est = (math.nan, math.nan, math.nan, math.nan)
+        self.notes: list[str] = []
+
+    def own_ship(self, k: int, t: float) -> OwnShip:
+        """GNSS-like own-ship data from the latest epoch at or before t."""
+        gn = self.sc.gnss
+        period = 1.0 / gn.rate_hz
+        t_epoch = math.floor(t / period + 1e-9) * period
+        j = min(k, round(t_epoch / self.sc.dt_s))
+        c = self.cols
+        u, v, r, x, y, psi = ((c["u_mps"][j], c["v_mps"][j], c["r_rad_s"][j], c["x_m"][j],
+                               c["y_m"][j], c["psi_rad"][j]) if j < k
+                              else tuple(float(s) for s in self.plant.state))
+        e = self.rng_gnss.standard_normal(6)
+        return OwnShip(
+            t_s=t, x_m=x + gn.position_sigma_m * e[0], y_m=y + gn.position_sigma_m * e[1],
+            psi_rad=psi + gn.heading_sigma_rad * e[2], u_mps=u + gn.velocity_sigma_mps * e[3],
+            v_mps=v + gn.velocity_sigma_mps * e[4], r_rad_s=r + gn.yaw_rate_sigma_rad_s * e[5],
+            n_rps=self.plant.n_rps, delta_rad=self.plant.delta_rad)
+
+    def control(self, k: int, t: float) -> None:
+        """One controller step on the track, or HOLD once the track is lost."""
+        own = self.own_ship(k, t)
+        track = self.target.track(t)
+        if track is None:
+            if self.engaged and not self.lost:
+                self.lost = True
+                self.notes.append(f"target track lost at {t:g} s: HOLD (the Target failsafe)")
+            if self.lost:
+                self.cmd = (0.0, 0.0)
+            return
+        if self.lost:
+            return  # HOLD until the operator resumes (FS_RESUME 0: the daemon's default)
+        if not self.engaged:
+            self.ctrl.reset(own)
+            self.engaged = True
+        t0 = time.perf_counter()
+        sp = self.ctrl.step(own, track)
+        self.step_ms[self.k_ctrl] = (time.perf_counter() - t0) * 1000.0
+        self.k_ctrl += 1
+        finite = math.isfinite(sp.n_rps) and math.isfinite(sp.delta_rad)
+        if sp.status is StepStatus.HELD or not finite:
+            self.held += 1
+        if finite:
+            self.cmd = (sp.n_rps, sp.delta_rad)
+        self.sp = (sp.desired_heading_rad, sp.desired_speed_mps)
+        self.est = (track.x_m, track.y_m, track.course_rad, track.speed_mps)
+
+    def record(self, k: int, t: float) -> None:
+        """Row k of the series."""
+        tgt = self.trajectory.state(t)
+        _record(self.cols, k, t, self.plant.state, self.plant.n_rps, self.plant.delta_rad,
+                self.cmd[0], self.cmd[1], tgt, self.est, self.sp[0], self.sp[1],
+                self.plant.shaft_power_w())
+
+    def step(self, k: int) -> None:
+        """Actuators towards the command, then the plant over one dt (as World's loop)."""
+        from mpc.actuators import step_actuators
+
+        p = self.plant
+        p.n_rps, p.delta_rad = (float(v) for v in step_actuators(
+            self.cmd[0], self.cmd[1], p.n_rps, p.delta_rad, self.sc.dt_s, p.vessel))
+        p.step(self.sc.dt_s)
+        p.t_s = (k + 1) * self.sc.dt_s
 
 
 def _record(cols: dict[str, NDArray[np.float64]], k: int, t: float, state: NDArray[np.float64],
@@ -247,7 +326,7 @@ def _record(cols: dict[str, NDArray[np.float64]], k: int, t: float, state: NDArr
     cols["shaft_power_w"][k] = power
 
 
-def _geometry(cols: dict[str, NDArray[np.float64]], sc: Scenario) -> None:
+def geometry(cols: dict[str, NDArray[np.float64]], sc: Scenario) -> None:
     """Truth range, stern angle, d_opt and in-zone flag, vectorised over the run."""
     dx = cols["tgt_x_m"] - cols["x_m"]
     dy = cols["tgt_y_m"] - cols["y_m"]

@@ -24,11 +24,12 @@ from numpy.typing import NDArray
 
 from mpc.environment import CALM, Environment
 from mpc.integrate import IntegrationStepError, rk4_step
-from mpc.vessel import Vessel
-from sitl.scenario import Scenario
+from mpc.vessel import Vessel, VesselFileError, load_vessel
+from sitl.scenario import Scenario, ScenarioError, perturb_vessel, resolve_vessel_path
 from sitl.target import TargetTrajectory
 
-__all__ = ["DEFAULT_ORIGIN", "AntennaTruth", "Plant", "start_state"]
+__all__ = ["DEFAULT_ORIGIN", "AntennaTruth", "Plant", "scenario_environment",
+           "scenario_vessels", "shaft_power_w", "start_state"]
 
 DEFAULT_ORIGIN = (50.78, -1.30, 0.0)
 """Tangent-plane origin (lat°, lon°, alt m) when the caller gives none: the Solent."""
@@ -46,6 +47,40 @@ class AntennaTruth:
     lat_deg: float
     lon_deg: float
     alt_m: float
+
+
+def scenario_vessels(scenario: Scenario) -> tuple[Vessel, Vessel]:
+    """The controller's vessel and the plant's (perturbed) vessel."""
+    out = []
+    for key, name in (("controller", scenario.vessel.controller),
+                      ("plant", scenario.vessel.plant)):
+        try:
+            out.append(load_vessel(resolve_vessel_path(scenario.source, name)))
+        except VesselFileError as exc:
+            raise ScenarioError(f"scenario {scenario.source}: [vessel] {key}: {exc}") from None
+    return out[0], perturb_vessel(out[1], scenario.vessel.plant_perturb)
+
+
+def scenario_environment(scenario: Scenario) -> Environment:
+    """The scenario's wind and current."""
+    e = scenario.environment
+    return Environment(e.wind_speed_mps, e.wind_from_rad, e.current_speed_mps, e.current_to_rad)
+
+
+def shaft_power_w(vessel: Vessel, env: Environment, state: NDArray[np.float64],
+                  n: float) -> float:
+    """Shaft power 2π n Q (all propellers) if K_Q is known, else thrust × speed through water."""
+    from mpc.mmg import propeller_thrust_torque
+
+    u, v, r, psi = float(state[0]), float(state[1]), float(state[2]), float(state[5])
+    if env.current_speed_mps != 0.0:  # the propeller works on the velocity through the water
+        cn, ce = env.current_ne_mps()
+        u -= cn * math.cos(psi) + ce * math.sin(psi)
+        v -= -cn * math.sin(psi) + ce * math.cos(psi)
+    thrust, torque = propeller_thrust_torque(u, v, r, n, vessel)
+    if torque is not None:
+        return 2.0 * math.pi * n * float(torque)
+    return float(thrust) * max(u, 0.0)
 
 
 def start_state(scenario: Scenario, vessel: Vessel,
@@ -96,12 +131,10 @@ class Plant:
     def from_scenario(cls, scenario: Scenario, trajectory: TargetTrajectory | None = None, *,
                       origin: tuple[float, float, float] | None = None) -> Plant:
         """The scenario's plant vessel (perturbed), wind, current and start state."""
-        from sitl.evaluate import _environment, _vessels
-
-        _, v_plant = _vessels(scenario)
+        _, v_plant = scenario_vessels(scenario)
         traj = trajectory or TargetTrajectory(scenario.target, scenario.duration_s)
         state0, n0 = start_state(scenario, v_plant, traj)
-        return cls(v_plant, _environment(scenario), state0=state0, n_rps=n0, delta_rad=0.0,
+        return cls(v_plant, scenario_environment(scenario), state0=state0, n_rps=n0, delta_rad=0.0,
                    origin=origin or DEFAULT_ORIGIN)
 
     # ---- dynamics ----------------------------------------------------------------------
@@ -118,10 +151,8 @@ class Plant:
         self.t_s += dt_s
 
     def shaft_power_w(self) -> float:
-        """Shaft power now (the evaluator's definition, for the energy metric)."""
-        from sitl.evaluate import _shaft_power  # lazily: evaluate pulls in the controllers
-
-        return _shaft_power(self.vessel, self.env, self.state, self.n_rps)
+        """Shaft power now (`shaft_power_w`, for the energy metric)."""
+        return shaft_power_w(self.vessel, self.env, self.state, self.n_rps)
 
     # ---- sampling ----------------------------------------------------------------------
 

@@ -38,7 +38,7 @@ from sitl.devices.board import Stm32BoardSim
 from sitl.devices.clock import SimClock
 from sitl.devices.gnss import PROTOCOLS, GnssNoise, GnssReceiverSim
 from sitl.devices.target import DEFAULT_MMSI, DEFAULT_SYSTEM_ID, TargetSim
-from sitl.evaluate import SERIES_KEYS, RunResult, _geometry
+from sitl.evaluate import SERIES_KEYS, RunResult, geometry
 from sitl.metrics import compute_metrics
 from sitl.plant import Plant
 from sitl.scenario import FaultSpec, Scenario
@@ -368,7 +368,7 @@ class World:
         x, y, c, s, _, _ = self.trajectory.states(series["t_s"])
         series["tgt_x_m"][:], series["tgt_y_m"][:] = x, y
         series["tgt_course_rad"][:], series["tgt_speed_mps"][:] = c, s
-        _geometry(series, self.scenario)
+        geometry(series, self.scenario)
 
     def series(self) -> dict[str, NDArray[np.float64]]:
         """The recorded rows of every column (SERIES_KEYS), as views of the arrays."""

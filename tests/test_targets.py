@@ -79,7 +79,8 @@ def test_radar_range_and_bearing_become_ned_off_own_ship() -> None:
     """TTM range and true bearing are put off own ship's NED position."""
     tr = _tracker(source="radar", radar_target=3)
     own = (100.0, 50.0)
-    obs = TargetObservation(0.0, "radar", "03", range_m=200.0, bearing_rad=math.radians(60.0))
+    obs = TargetObservation(0.0, "radar", "03", range_m=200.0, bearing_rad=math.radians(60.0),
+                            sog_mps=3.0, cog_rad=0.0)
     assert tr.update(obs, own)
     assert not tr.update(TargetObservation(0.5, "radar", "4", range_m=90.0, bearing_rad=1.0),
                          own)
@@ -97,18 +98,26 @@ def test_radar_without_own_position_is_refused() -> None:
 
 
 def test_radar_noise_grows_with_range_and_the_track_is_steady() -> None:
-    """A stationary radar target at 1.5 km (10 m, 0.5° noise) settles within metres."""
+    """A stationary radar target at 1.5 km (10 m, 0.5° noise) settles within metres.
+
+    One fix is off by 10 m in range and 13 m across; the settled track (RMS over its last
+    40 fixes) by under 8 m, and it does not drift."""
     rng = np.random.default_rng(3)
     tr = _tracker(source="radar")
     truth = (900.0, 1200.0)
     r0, b0 = math.hypot(*truth), math.atan2(truth[1], truth[0])
+    errs = []
     for k in range(120):
         obs = TargetObservation(2.5 * k, "radar", "1", range_m=r0 + rng.normal(0, 10.0),
                                 bearing_rad=b0 + rng.normal(0, math.radians(0.5)))
         tr.update(obs, (0.0, 0.0))
+        track = tr.track(2.5 * k)
+        if k >= 80:
+            assert track is not None
+            errs.append(math.hypot(track.x_m - truth[0], track.y_m - truth[1]))
     track = tr.track(300.0)
     assert track is not None and tr.rejected == 0
-    assert math.hypot(track.x_m - truth[0], track.y_m - truth[1]) < 8.0
+    assert float(np.sqrt(np.mean(np.square(errs)))) < 8.0
     assert track.speed_mps < 0.3
 
 
@@ -122,7 +131,7 @@ def test_mavlink_first_seen_is_forgotten_after_ten_seconds_of_silence() -> None:
     # System 2 last heard at 4.5 s; system 3 keeps talking.
     assert not tr.update(_ais(14.0, "3", -200.0, 0.0, source="mavlink"))
     assert tr.target_id == "2"
-    assert tr.update(_ais(14.6, "3", -200.0, 0.0, source="mavlink"))
+    assert tr.update(_ais(14.6, "3", -200.0, 0.0, 0.0, 0.0, source="mavlink"))
     assert tr.target_id == "3" and tr.switches == 2
     track = tr.track(14.6)
     assert track is not None and track.x_m == pytest.approx(-200.0, abs=0.1)
@@ -158,7 +167,7 @@ def test_lost_after_silence_and_age() -> None:
     """valid, age_s and track follow the time since the last accepted observation."""
     tr = _tracker(source="ais", mmsi=5)
     assert tr.age_s(0.0) == math.inf and not tr.valid(0.0)
-    tr.update(_ais(1.0, "5", 0.0, 0.0))
+    tr.update(_ais(1.0, "5", 0.0, 0.0, 2.0, 0.0))
     assert tr.age_s(4.0) == pytest.approx(3.0) and tr.valid(11.0)
     assert not tr.valid(11.5) and tr.track(11.5) is None
 
@@ -166,7 +175,7 @@ def test_lost_after_silence_and_age() -> None:
 def test_lat_lon_for_telemetry() -> None:
     """lat_lon gives the filtered position back in degrees."""
     tr = _tracker(source="mavlink", follow_sysid=7)
-    tr.update(_ais(0.0, "7", 30.0, -20.0, source="mavlink"))
+    tr.update(_ais(0.0, "7", 30.0, -20.0, 0.0, 0.0, source="mavlink"))
     lat_lon = tr.lat_lon(0.0)
     assert lat_lon is not None
     assert lat_lon == pytest.approx(_latlon(30.0, -20.0), abs=1e-7)

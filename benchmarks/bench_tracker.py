@@ -1,0 +1,235 @@
+"""The target tracker alone on scenario tracks: forecast error, consistency, track losses.
+
+For each scenario and seed, the scenario's target sensor (sitl.target.TargetSensor: its
+rate and noise; radar polar about own ship) observes the scenario's target track; own ship
+follows the target's own path ``start.range_m`` behind it (as a tracker keeping station
+astern). Reports inside the scenario's ``target_silent`` faults are dropped. Two trackers
+take the same reports:
+
+- ``old``: the single-model Singer filter (mpc.target_filter.TargetFilter) with the
+  evaluator's former noise model, forecast by Eq. 4 (mpc.target_filter.predict_target);
+- ``imm``: mpc.tracker (CV + CT IMM, polar radar model), forecast by its own models.
+
+At every second from ``SKIP_S`` on it records the position error of the forecast 1, 5, 10
+and 30 s ahead against the truth, and the NEES of the position-velocity estimate (4 dof).
+It prints, per scenario and tracker: forecast RMS at each horizon, the NEES averaged over
+the seeds and the run against its 95% band (chi-square, 4·M dof over M seeds), the share of
+epochs whose M-seed average lies in that band, track restarts, restarts that reported a
+speed under 0.5 m/s (a made-up stop), and seconds with no track outside the dropouts.
+
+    .venv/bin/python -m benchmarks.bench_tracker [--seeds 10] [--scenario NAME ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.stats import chi2
+
+from mpc.target_filter import TargetFilter, TargetFilterParams, predict_target
+from mpc.tracker import ImmTracker, Measurement, SourceNoise, TrackerParams, ais_sog_cog_cov
+from sitl.scenario import Scenario, load_scenario
+from sitl.target import TargetSensor, TargetTrajectory
+
+HORIZONS_S = (1, 5, 10, 30)
+SKIP_S = 20.0
+"""Epochs before this are the tracks' start-up and are not scored."""
+DEFAULT_SCENARIOS = ("zigzag", "radar-sparse", "paper-square", "straight")
+DROPOUT_KINDS = ("target_silent", "target_outage")
+
+
+@dataclass
+class Score:
+    """One tracker's record over the runs of one scenario."""
+
+    err: dict[int, list[float]] = field(default_factory=lambda: {h: [] for h in HORIZONS_S})
+    nees: list[NDArray[np.float64]] = field(default_factory=list)
+    """Per seed: the NEES at each scored epoch (NaN where no track)."""
+    restarts: int = 0
+    zero_speed_restarts: int = 0
+    lost_s: float = 0.0
+    """Seconds with no track at a scored epoch, outside the dropouts."""
+
+    def rms(self, h: int) -> float:
+        e = np.asarray(self.err[h])
+        return float(np.sqrt(np.mean(e**2))) if e.size else math.nan
+
+    def nees_summary(self) -> tuple[float, float, float, float]:
+        """(mean NEES, band low, band high, share of epochs in the band) over M seeds."""
+        m = len(self.nees)
+        arr = np.vstack(self.nees)
+        avg = np.nanmean(arr, axis=0)
+        lo, hi = chi2.ppf(0.025, 4 * m) / m, chi2.ppf(0.975, 4 * m) / m
+        ok = np.isfinite(avg)
+        inside = float(np.mean((avg[ok] >= lo) & (avg[ok] <= hi))) if ok.any() else math.nan
+        return float(np.nanmean(avg)), float(lo), float(hi), inside
+
+
+def _dropouts(sc: Scenario) -> list[tuple[float, float]]:
+    return [(f.time_s, f.time_s + f.duration_s) for f in sc.faults if f.kind in DROPOUT_KINDS]
+
+
+def _own_xy(traj: TargetTrajectory, t: float, behind_m: float) -> tuple[float, float]:
+    """Own ship on the target's own path, behind_m behind it (its position that long ago)."""
+    st = traj.state(t)
+    lag = behind_m / max(st.speed_mps, 0.5)
+    back = traj.state(t - lag)
+    return back.x_m, back.y_m
+
+
+def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
+            params: TrackerParams | None = None) -> None:
+    """One seed of one scenario: both trackers on the same reports."""
+    spec = sc.target_source
+    traj = TargetTrajectory(sc.target, sc.duration_s + max(HORIZONS_S) + 60.0)
+    rng = np.random.default_rng(seed)
+    sensor = TargetSensor(spec, traj, rng)
+    drops = _dropouts(sc)
+    behind = sc.start.range_m
+    noise = SourceNoise.for_source(spec.kind, position_std_m=spec.position_sigma_m,
+                                   range_std_m=spec.range_sigma_m,
+                                   bearing_std_rad=spec.bearing_sigma_rad,
+                                   velocity_std_mps=spec.velocity_sigma_mps)
+    f_old = TargetFilter(TargetFilterParams(
+        pos_std_m=max(math.hypot(spec.position_sigma_m, spec.range_sigma_m), 0.01),
+        vel_std_mps=max(spec.velocity_sigma_mps, 0.01)))
+    f_imm = ImmTracker(params)
+    nees_old: list[float] = []
+    nees_imm: list[float] = []
+    last_resets = 0
+    last_restarts = 0
+    t_end = sc.duration_s
+    for t_int in range(int(t_end) + 1):
+        t = float(t_int)
+        for t_fix in sensor.due(t):
+            if any(a <= t_fix < b for a, b in drops):
+                continue
+            ox, oy = _own_xy(traj, t_fix, behind)
+            fix = sensor.observe(t_fix, ox, oy)
+            _feed_old(f_old, fix, spec, ox, oy)
+            f_imm.update(_measurement(fix, spec, noise, ox, oy))
+        if f_old.resets > last_resets:
+            old.restarts += f_old.resets - last_resets
+            last_resets = f_old.resets
+            tr = f_old.track(t)
+            if tr is not None and tr.speed_mps < 0.5:
+                old.zero_speed_restarts += 1
+        if f_imm.counts.restarts > last_restarts:
+            imm.restarts += f_imm.counts.restarts - last_restarts
+            last_restarts = f_imm.counts.restarts
+            est = f_imm.estimate(t)
+            if est is not None and math.hypot(est.x[2], est.x[3]) < 0.5:
+                imm.zero_speed_restarts += 1
+        if t < SKIP_S or t + max(HORIZONS_S) > t_end + max(HORIZONS_S):
+            continue
+        truth = traj.state(t)
+        tv = np.array([truth.x_m, truth.y_m, truth.speed_mps * math.cos(truth.course_rad),
+                       truth.speed_mps * math.sin(truth.course_rad)])
+        in_drop = any(a <= t < b + 1.0 / spec.rate_hz for a, b in drops)
+        future = {h: traj.state(t + h) for h in HORIZONS_S}
+        # old
+        tr = f_old.track(t)
+        if tr is None:
+            nees_old.append(math.nan)
+            old.lost_s += 0.0 if in_drop else 1.0
+        else:
+            pred = predict_target(tr, max(HORIZONS_S), 1.0)
+            for h in HORIZONS_S:
+                old.err[h].append(math.hypot(pred.x_m[h] - future[h].x_m,
+                                             pred.y_m[h] - future[h].y_m))
+            x_o, p_o = f_old._predict(max(0.0, t - f_old.last_update_s))  # noqa: SLF001
+            d = tv - x_o[:4]
+            nees_old.append(float(d @ np.linalg.solve(p_o[:4, :4], d)))
+        # imm
+        est = f_imm.estimate(t)
+        fc = f_imm.forecast(t, max(HORIZONS_S), 1.0)
+        if est is None or fc is None:
+            nees_imm.append(math.nan)
+            imm.lost_s += 0.0 if in_drop else 1.0
+        else:
+            for h in HORIZONS_S:
+                imm.err[h].append(math.hypot(fc.x_m[h] - future[h].x_m,
+                                             fc.y_m[h] - future[h].y_m))
+            d = tv - est.x[:4]
+            nees_imm.append(float(d @ np.linalg.solve(est.cov[:4, :4], d)))
+            if est.coasting and not in_drop:
+                imm.lost_s += 1.0
+    old.nees.append(np.array(nees_old))
+    imm.nees.append(np.array(nees_imm))
+
+
+def _feed_old(f: TargetFilter, fix: object, spec: object, ox: float, oy: float) -> None:
+    """A fix into the old filter exactly as the evaluator used to give it."""
+    pos_std = None
+    if spec.bearing_sigma_rad > 0.0:  # type: ignore[attr-defined]
+        rng_fix = math.hypot(fix.x_m - ox, fix.y_m - oy)  # type: ignore[attr-defined]
+        pos_std = math.hypot(spec.range_sigma_m,  # type: ignore[attr-defined]
+                             rng_fix * spec.bearing_sigma_rad,  # type: ignore[attr-defined]
+                             spec.position_sigma_m)  # type: ignore[attr-defined]
+    f.update(fix.t_s, fix.x_m, fix.y_m, fix.vel_n_mps, fix.vel_e_mps,  # type: ignore[attr-defined]
+             pos_std_m=pos_std)
+
+
+def _measurement(fix: object, spec: object, noise: SourceNoise, ox: float,
+                 oy: float) -> Measurement:
+    """A fix as the tracker's measurement model for its source."""
+    f: object = fix
+    vn, ve = f.vel_n_mps, f.vel_e_mps  # type: ignore[attr-defined]
+    vel: dict[str, object] = {}
+    if vn is not None and ve is not None:
+        if spec.kind == "ais":  # type: ignore[attr-defined]
+            cov = ais_sog_cog_cov(math.hypot(vn, ve), math.atan2(ve, vn), noise.sog_std_mps,
+                                  noise.cog_std_rad)
+        else:
+            cov = ((noise.vel_std_mps**2, 0.0), (0.0, noise.vel_std_mps**2))
+        vel = {"vel_n_mps": vn, "vel_e_mps": ve, "vel_cov": cov}
+    if spec.kind == "radar":  # type: ignore[attr-defined]
+        dx, dy = f.x_m - ox, f.y_m - oy  # type: ignore[attr-defined]
+        return Measurement(f.t_s, range_m=math.hypot(dx, dy),  # type: ignore[attr-defined]
+                           bearing_rad=math.atan2(dy, dx), own_x_m=ox, own_y_m=oy,
+                           range_std_m=noise.range_std_m,
+                           bearing_std_rad=noise.bearing_std_rad, **vel)  # type: ignore[arg-type]
+    return Measurement(f.t_s, x_m=f.x_m, y_m=f.y_m,  # type: ignore[attr-defined]
+                       pos_std_m=noise.position_std_m, **vel)  # type: ignore[arg-type]
+
+
+def score(name: str, seeds: int, params: TrackerParams | None = None) -> tuple[Score, Score]:
+    """Both trackers over ``seeds`` runs of one scenario."""
+    sc = load_scenario(name)
+    old, imm = Score(), Score()
+    for seed in range(seeds):
+        run_one(sc, seed, old, imm, params)
+    return old, imm
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="bench_tracker", description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", type=int, default=10)
+    p.add_argument("--scenario", action="append", default=None)
+    args = p.parse_args(argv)
+    names = args.scenario or list(DEFAULT_SCENARIOS)
+    head = ("scenario", "tracker") + tuple(f"rms{h}s_m" for h in HORIZONS_S) + (
+        "nees", "band95", "in_band", "restarts", "zero_v", "lost_s")
+    print(f"{args.seeds} seeds per scenario; NEES on [x, y, v_n, v_e] (4 dof)")
+    print("  ".join(f"{h:>12}" for h in head))
+    for name in names:
+        old, imm = score(name, args.seeds)
+        for label, s in (("old", old), ("imm", imm)):
+            mean, lo, hi, inside = s.nees_summary()
+            row = [name, label] + [f"{s.rms(h):.1f}" for h in HORIZONS_S] + [
+                f"{mean:.2f}", f"{lo:.2f}-{hi:.2f}", f"{inside:.2f}", str(s.restarts),
+                str(s.zero_speed_restarts), f"{s.lost_s / args.seeds:.0f}"]
+            print("  ".join(f"{c:>12}" for c in row))
+        ratio = imm.rms(10) / old.rms(10)
+        print(f"{'':>12}  10 s-ahead RMS imm/old = {ratio:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,724 @@
+"""The target's track: an interacting-multiple-model (IMM) filter on radar, AIS or MAVLink.
+
+Two motion models share one state ``[x, y, v_n, v_e, ω]`` (NED m, m/s, course rate rad/s,
++ clockwise): constant velocity (CV, ω held at 0) and the nearly coordinated turn (CT, ω a
+random walk; Bar-Shalom, Li & Kirubarajan, *Estimation with Applications to Tracking and
+Navigation*, 2001, Sec. 11.7.2). CT is nonlinear, so both are run as extended Kalman filters
+(CV is linear: its EKF is the Kalman filter). The IMM cycle is Blom & Bar-Shalom's (IEEE
+Trans. AC-33(8), 1988; BLK Sec. 11.6.6): mix by the mode-transition probabilities, predict
+and update each model, weigh the models by their measurement likelihoods, combine by moment
+matching. Mode switching is a continuous-time Markov chain: a model is kept over dt with
+probability exp(−dt / sojourn time), so irregular report intervals (AIS, dropouts) are exact.
+
+Measurements, one model per source (`Measurement`):
+
+- **radar**: range and true bearing from own ship, with σ_r and σ_θ, updated in polar
+  coordinates by the EKF (no converted-measurement bias at long range);
+- **position** (AIS, MAVLink, a radar's TLL alone): NED position with σ per axis, plus, if
+  given, the reported velocity: SOG/COG with σ_SOG and σ_COG (converted to N/E with the
+  Jacobian of (SOG, COG) → (v_n, v_e)), or a N/E velocity with σ per axis (MAVLink).
+
+**Gate.** A measurement whose normalised innovation squared (NIS) exceeds, on every model's
+prediction, the chi-square quantile at `TrackerParams.gate_probability` (0.9999: 18.4 on two
+degrees of freedom) is refused: a true fix is refused once in 10 000. After
+`misses_before_restart` refused fixes in a row the track restarts on the new position and
+keeps its last velocity, with its covariance grown (a restart never reports speed 0).
+
+**Start.** A measurement with velocity starts a track at once; without one (radar), the
+first fix is held and the second makes the velocity by difference (two-point start), so
+no made-up velocity is ever reported.
+
+**Coasting.** Between fixes the track is the prediction from the last one, with covariance
+growing as the models say; `TrackEstimate.coasting` is set once the last fix is older than
+`coast_after_periods` of the measured report interval.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.stats import chi2
+
+from mpc.types import TargetForecast, TargetTrack
+
+__all__ = [
+    "ImmTracker",
+    "Measurement",
+    "SourceNoise",
+    "TargetFeed",
+    "TrackEstimate",
+    "TrackerParams",
+    "ais_sog_cog_cov",
+    "track_timeout_s",
+]
+
+N_X = 5
+"""State size: x, y, v_n, v_e, ω."""
+MODELS = ("cv", "ct")
+PREDICT_STEP_S = 1.0
+"""Longest step of one EKF prediction."""
+
+
+@dataclass(frozen=True, slots=True)
+class TrackerParams:
+    """Process noise, mode switching, gate and start-up of the IMM tracker."""
+
+    cv_accel_std_mps2: float = 0.02
+    """CV: √(power spectral density) of the white acceleration noise, m/s²/√Hz (a steady
+    course and speed: the velocity wanders by this × √t)."""
+    ct_accel_std_mps2: float = 0.15
+    """CT: √PSD of the white acceleration noise, m/s²/√Hz (speed changes, turn onsets)."""
+    ct_turn_accel_std_rad_s2: float = math.radians(2.0)
+    """CT: √PSD of the white noise on dω/dt, rad/s²/√Hz: a turn may start, stop or reverse
+    (±3°/s within a few seconds)."""
+    cv_sojourn_s: float = 60.0
+    """Mean time the target stays in straight motion before turning."""
+    ct_sojourn_s: float = 10.0
+    """Mean time the target stays in a turn before straightening (or reversing)."""
+    mu0_ct: float = 0.2
+    """Probability of the turn model when a track starts."""
+    turn_rate_max_rad_s: float = math.radians(10.0)
+    """A turn rate beyond this is not a ship: ω is clipped there in the output."""
+    gate_probability: float = 0.9999
+    """Chance that a true measurement passes the gate (chi-square on 2 dof)."""
+    misses_before_restart: int = 4
+    """Consecutive gated-out fixes after which the track restarts on the new position."""
+    restart_vel_std_mps: float = 1.5
+    """Added to the velocity's σ (RSS) when a track restarts on its last velocity."""
+    start_turn_std_rad_s: float = math.radians(1.0)
+    """σ of ω at a track's start (ω starts at 0)."""
+    coast_after_periods: float = 1.5
+    """The track is coasting once its last fix is this many report intervals old."""
+    max_start_gap_s: float = 60.0
+    """Two fixes further apart than this do not make a two-point velocity."""
+
+    @property
+    def gate_nis(self) -> float:
+        """The gate's threshold on the innovation's NIS (2 degrees of freedom)."""
+        return float(chi2.ppf(self.gate_probability, 2))
+
+
+@dataclass(frozen=True, slots=True)
+class Measurement:
+    """One observation of the target in NED, with its noise.
+
+    Either ``range_m``/``bearing_rad`` from own ship at (``own_x_m``, ``own_y_m``) (radar),
+    or ``x_m``/``y_m`` (a position). Optionally a velocity: N/E with ``vel_cov`` (2×2).
+    """
+
+    t_s: float
+    x_m: float | None = None
+    y_m: float | None = None
+    pos_std_m: float = 1.0
+    range_m: float | None = None
+    bearing_rad: float | None = None
+    own_x_m: float = 0.0
+    own_y_m: float = 0.0
+    range_std_m: float = 10.0
+    bearing_std_rad: float = math.radians(0.5)
+    vel_n_mps: float | None = None
+    vel_e_mps: float | None = None
+    vel_cov: tuple[tuple[float, float], tuple[float, float]] | None = None
+
+    @property
+    def polar(self) -> bool:
+        """True for a range/bearing measurement."""
+        return self.range_m is not None
+
+    @property
+    def has_velocity(self) -> bool:
+        """True if a velocity comes with the position."""
+        return self.vel_n_mps is not None and self.vel_e_mps is not None
+
+    def position(self) -> tuple[float, float]:
+        """The measured position in NED (a polar one converted)."""
+        if self.polar:
+            assert self.range_m is not None and self.bearing_rad is not None
+            return (self.own_x_m + self.range_m * math.cos(self.bearing_rad),
+                    self.own_y_m + self.range_m * math.sin(self.bearing_rad))
+        assert self.x_m is not None and self.y_m is not None
+        return self.x_m, self.y_m
+
+    def position_cov(self) -> NDArray[np.float64]:
+        """2×2 covariance of `position` (a polar one by the converted-measurement Jacobian)."""
+        if not self.polar:
+            return np.eye(2) * self.pos_std_m**2
+        assert self.range_m is not None and self.bearing_rad is not None
+        c, s = math.cos(self.bearing_rad), math.sin(self.bearing_rad)
+        j = np.array([[c, -self.range_m * s], [s, self.range_m * c]])
+        return j @ np.diag([self.range_std_m**2, self.bearing_std_rad**2]) @ j.T
+
+    def finite(self) -> bool:
+        """True if every value given is a finite number."""
+        values = [self.t_s, self.pos_std_m, self.own_x_m, self.own_y_m, self.range_std_m,
+                  self.bearing_std_rad]
+        values += [v for v in (self.x_m, self.y_m, self.range_m, self.bearing_rad,
+                               self.vel_n_mps, self.vel_e_mps) if v is not None]
+        if self.vel_cov is not None:
+            values += [*self.vel_cov[0], *self.vel_cov[1]]
+        return all(math.isfinite(v) for v in values)
+
+
+def ais_sog_cog_cov(sog_mps: float, cog_rad: float, sog_std_mps: float,
+                    cog_std_rad: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """N/E velocity covariance of a SOG/COG pair: J diag(σ_SOG², σ_COG²) Jᵀ."""
+    c, s = math.cos(cog_rad), math.sin(cog_rad)
+    j = np.array([[c, -sog_mps * s], [s, sog_mps * c]])
+    cov = j @ np.diag([sog_std_mps**2, cog_std_rad**2]) @ j.T + np.eye(2) * 1e-6
+    return (float(cov[0, 0]), float(cov[0, 1])), (float(cov[1, 0]), float(cov[1, 1]))
+
+
+@dataclass(frozen=True, slots=True)
+class TrackEstimate:
+    """The combined IMM state at ``t_s`` and what the tracker knows of it."""
+
+    t_s: float
+    x: NDArray[np.float64]
+    """[x, y, v_n, v_e, ω]."""
+    cov: NDArray[np.float64]
+    mode_probabilities: tuple[float, float]
+    """(CV, CT)."""
+    age_s: float
+    """Seconds since the last measurement taken."""
+    coasting: bool
+
+
+@dataclass
+class _Model:
+    x: NDArray[np.float64]
+    p: NDArray[np.float64]
+
+
+@dataclass
+class _Counts:
+    accepted: int = 0
+    rejected: int = 0
+    """Refused: out of order, non-finite, or outside the gate."""
+    gated: int = 0
+    restarts: int = 0
+    nis_sum: float = 0.0
+    nis_n: int = 0
+    intervals: list[float] = field(default_factory=list)
+
+
+def _wrap(a: float) -> float:
+    """An angle in (−π, π]."""
+    return -((-a + math.pi) % (2.0 * math.pi) - math.pi)
+
+
+class ImmTracker:
+    """CV + CT IMM on timestamped measurements (see the module docstring)."""
+
+    def __init__(self, params: TrackerParams | None = None) -> None:
+        self.params = params or TrackerParams()
+        self._gate = self.params.gate_nis
+        self._models: list[_Model] | None = None
+        self._mu = np.array([1.0 - self.params.mu0_ct, self.params.mu0_ct])
+        self._t = -math.inf
+        self._pending: Measurement | None = None
+        self._refused: Measurement | None = None
+        self._misses = 0
+        self.counts = _Counts()
+
+    # ---- state ---------------------------------------------------------------------------
+
+    @property
+    def started(self) -> bool:
+        """True once a track exists (a velocity is known)."""
+        return self._models is not None
+
+    @property
+    def last_update_s(self) -> float:
+        """Time of the last measurement taken (-inf before the first)."""
+        return self._t
+
+    @property
+    def report_interval_s(self) -> float:
+        """Median interval between measurements taken (inf before two)."""
+        iv = self.counts.intervals
+        return float(np.median(iv)) if iv else math.inf
+
+    @property
+    def mode_probabilities(self) -> tuple[float, float]:
+        """(CV, CT) after the last update."""
+        return float(self._mu[0]), float(self._mu[1])
+
+    # ---- models --------------------------------------------------------------------------
+
+    def _transition(self, dt: float) -> NDArray[np.float64]:
+        """Mode transition matrix Π_ij = P(model j at t + dt | model i at t)."""
+        p = self.params
+        stay = [math.exp(-dt / p.cv_sojourn_s), math.exp(-dt / p.ct_sojourn_s)]
+        return np.array([[stay[0], 1.0 - stay[0]], [1.0 - stay[1], stay[1]]])
+
+    def _predict_model(self, j: int, m: _Model, dt: float) -> _Model:
+        """One model's EKF prediction over dt, in steps of at most PREDICT_STEP_S (the CT
+        model's linearisation holds over a few seconds, not over a 30 s dropout)."""
+        n = max(1, math.ceil(dt / PREDICT_STEP_S - 1e-9))
+        for _ in range(n):
+            m = self._predict_step(j, m, dt / n)
+        return m
+
+    def _predict_step(self, j: int, m: _Model, dt: float) -> _Model:
+        """One model's EKF prediction over one short step."""
+        p = self.params
+        x = m.x
+        vx, vy, w = float(x[2]), float(x[3]), float(x[4])
+        f = np.eye(N_X)
+        if j == 0:  # CV (BLK Eq. 6.2.2-12), ω held at 0
+            f[0, 2] = f[1, 3] = dt
+            f[4, 4] = 0.0
+            xn = f @ x
+            sa = p.cv_accel_std_mps2
+            q = _white_accel_q(dt, sa)
+            q[4, 4] = 1e-10
+        else:  # CT (BLK Eq. 11.7.2-4): velocity rotates at ω, position its integral
+            wt = w * dt
+            if abs(w) > 1e-6:
+                s, c = math.sin(wt), math.cos(wt)
+                a, b = s / w, (1.0 - c) / w
+                da = (dt * c * w - s) / (w * w)
+                db = (dt * s * w - (1.0 - c)) / (w * w)
+            else:
+                s, c = wt, 1.0 - 0.5 * wt * wt
+                a, b = dt, 0.5 * w * dt * dt
+                da, db = -w * dt**3 / 3.0, 0.5 * dt * dt
+            xn = np.array([x[0] + a * vx - b * vy, x[1] + b * vx + a * vy,
+                           c * vx - s * vy, s * vx + c * vy, w])
+            f[0, 2], f[0, 3], f[1, 2], f[1, 3] = a, -b, b, a
+            f[2, 2], f[2, 3], f[3, 2], f[3, 3] = c, -s, s, c
+            f[0, 4] = da * vx - db * vy
+            f[1, 4] = db * vx + da * vy
+            f[2, 4] = dt * (-s * vx - c * vy)
+            f[3, 4] = dt * (c * vx - s * vy)
+            q = _white_accel_q(dt, p.ct_accel_std_mps2)
+            q[4, 4] = p.ct_turn_accel_std_rad_s2**2 * dt
+        pn = f @ m.p @ f.T + q
+        return _Model(xn, 0.5 * (pn + pn.T))
+
+    def _mixed_prediction(self, dt: float) -> tuple[list[_Model], NDArray[np.float64]]:
+        """IMM steps 1-2: mix the models for dt ahead and predict each; the predicted μ."""
+        assert self._models is not None
+        pi = self._transition(dt)
+        c_bar = pi.T @ self._mu
+        w_mix = (pi * self._mu[:, None]) / np.maximum(c_bar[None, :], 1e-300)
+        out = []
+        for j in range(len(MODELS)):
+            x0 = sum(w_mix[i, j] * self._models[i].x for i in range(len(MODELS)))
+            p0 = np.zeros((N_X, N_X))
+            for i in range(len(MODELS)):
+                d = self._models[i].x - x0
+                p0 += w_mix[i, j] * (self._models[i].p + np.outer(d, d))
+            out.append(self._predict_model(j, _Model(np.asarray(x0), p0), dt))
+        return out, c_bar
+
+    @staticmethod
+    def _combine(models: list[_Model], mu: NDArray[np.float64]
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Moment-matched mean and covariance of the model mixture."""
+        x = sum(mu[j] * models[j].x for j in range(len(models)))
+        p = np.zeros((N_X, N_X))
+        for j, m in enumerate(models):
+            d = m.x - x
+            p += mu[j] * (m.p + np.outer(d, d))
+        return np.asarray(x), p
+
+    # ---- measurement ---------------------------------------------------------------------
+
+    @staticmethod
+    def _h(meas: Measurement, x: NDArray[np.float64]
+           ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                      NDArray[np.float64]]:
+        """Measurement vector z, its prediction h(x), Jacobian H and noise R."""
+        if meas.polar:
+            assert meas.range_m is not None and meas.bearing_rad is not None
+            dx, dy = float(x[0]) - meas.own_x_m, float(x[1]) - meas.own_y_m
+            r2 = max(dx * dx + dy * dy, 1e-6)
+            r = math.sqrt(r2)
+            bearing = math.atan2(dy, dx)
+            z = [meas.range_m, bearing + _wrap(meas.bearing_rad - bearing)]
+            hx = [r, bearing]
+            h = np.zeros((2, N_X))
+            h[0, 0], h[0, 1] = dx / r, dy / r
+            h[1, 0], h[1, 1] = -dy / r2, dx / r2
+            r_diag = [meas.range_std_m**2, meas.bearing_std_rad**2]
+            rm = np.diag(r_diag)
+        else:
+            assert meas.x_m is not None and meas.y_m is not None
+            z = [meas.x_m, meas.y_m]
+            hx = [float(x[0]), float(x[1])]
+            h = np.zeros((2, N_X))
+            h[0, 0] = h[1, 1] = 1.0
+            rm = np.eye(2) * meas.pos_std_m**2
+        if meas.has_velocity:
+            assert meas.vel_n_mps is not None and meas.vel_e_mps is not None
+            z += [meas.vel_n_mps, meas.vel_e_mps]
+            hx += [float(x[2]), float(x[3])]
+            hv = np.zeros((2, N_X))
+            hv[0, 2] = hv[1, 3] = 1.0
+            h = np.vstack([h, hv])
+            vc = np.array(meas.vel_cov) if meas.vel_cov is not None else np.eye(2) * 0.04
+            big = np.zeros((4, 4))
+            big[:2, :2], big[2:, 2:] = rm, vc
+            rm = big
+        return np.array(z), np.array(hx), h, rm
+
+    def update(self, meas: Measurement) -> bool:
+        """Take one measurement; False if it was refused (out of order, absurd, gated)."""
+        c = self.counts
+        if not meas.finite() or meas.t_s < self._t:
+            c.rejected += 1
+            return False
+        if self._models is None:
+            return self._start(meas)
+        dt = meas.t_s - self._t
+        models, c_bar = self._mixed_prediction(dt)
+        xc, pc = self._combine(models, c_bar)
+        # The gate: the fix is taken if it is inside the gate of any model's prediction.
+        nis = math.inf
+        for m in models:
+            z, hx, h, rm = self._h(meas, m.x)
+            nu = z - hx
+            s = h @ m.p @ h.T + rm
+            nis = min(nis, float(nu[:2] @ np.linalg.solve(s[:2, :2], nu[:2])))
+        if nis > self._gate:
+            c.rejected += 1
+            c.gated += 1
+            self._misses += 1
+            if self._misses >= self.params.misses_before_restart:
+                self._restart(meas, xc, pc)
+                return True
+            self._refused = meas
+            return False
+        self._misses = 0
+        self._refused = None
+        c.nis_sum += nis
+        c.nis_n += 1
+        lik = np.empty(len(MODELS))
+        new = []
+        for j, m in enumerate(models):
+            z, hx, h, rm = self._h(meas, m.x)
+            nu = z - hx
+            s = h @ m.p @ h.T + rm
+            s = 0.5 * (s + s.T)
+            k = np.linalg.solve(s, h @ m.p).T
+            i_kh = np.eye(N_X) - k @ h
+            p = i_kh @ m.p @ i_kh.T + k @ rm @ k.T  # Joseph form
+            new.append(_Model(m.x + k @ nu, 0.5 * (p + p.T)))
+            _sign, logdet = np.linalg.slogdet(2.0 * math.pi * s)
+            lik[j] = -0.5 * (float(nu @ np.linalg.solve(s, nu)) + logdet)
+        lik -= lik.max()
+        mu = np.exp(lik) * c_bar
+        self._mu = mu / mu.sum()
+        self._mu = np.clip(self._mu, 1e-6, None)
+        self._mu /= self._mu.sum()
+        self._models = new
+        self._accept(meas.t_s)
+        return True
+
+    def _accept(self, t_s: float) -> None:
+        c = self.counts
+        if math.isfinite(self._t) and t_s > self._t:
+            c.intervals.append(t_s - self._t)
+            del c.intervals[:-16]
+        self._t = t_s
+        c.accepted += 1
+
+    def _start(self, meas: Measurement) -> bool:
+        """A first measurement: with a velocity, a track; without, held for a second one."""
+        p = self.params
+        pos = np.array(meas.position())
+        pcov = meas.position_cov()
+        if meas.has_velocity:
+            assert meas.vel_n_mps is not None and meas.vel_e_mps is not None
+            vel = np.array([meas.vel_n_mps, meas.vel_e_mps])
+            vcov = np.array(meas.vel_cov) if meas.vel_cov is not None else np.eye(2) * 0.04
+        else:
+            first = self._pending
+            if (first is None or meas.t_s - first.t_s <= 0.0
+                    or meas.t_s - first.t_s > p.max_start_gap_s):
+                self._pending = meas
+                self._accept(meas.t_s)
+                return True
+            dt = meas.t_s - first.t_s
+            vel = (pos - np.array(first.position())) / dt
+            # Two-point velocity: the fixes' noise over dt, plus what the target's
+            # acceleration may have made of it in dt.
+            vcov = (pcov + first.position_cov()) / dt**2 + np.eye(2) * p.ct_accel_std_mps2**2 * dt
+        self._init(meas.t_s, pos, pcov, vel, vcov)
+        self._accept(meas.t_s)
+        return True
+
+    def _init(self, t_s: float, pos: NDArray[np.float64], pcov: NDArray[np.float64],
+              vel: NDArray[np.float64], vcov: NDArray[np.float64]) -> None:
+        p = self.params
+        x = np.array([pos[0], pos[1], vel[0], vel[1], 0.0])
+        cov = np.zeros((N_X, N_X))
+        cov[:2, :2], cov[2:4, 2:4] = pcov, vcov
+        cov[4, 4] = p.start_turn_std_rad_s**2
+        self._models = [_Model(x.copy(), cov.copy()), _Model(x.copy(), cov.copy())]
+        self._mu = np.array([1.0 - p.mu0_ct, p.mu0_ct])
+        self._pending = None
+        self._misses = 0
+        self._t = t_s
+
+    def _restart(self, meas: Measurement, xc: NDArray[np.float64],
+                 pc: NDArray[np.float64]) -> None:
+        """Start over on a measurement the gate kept refusing, keeping the last velocity."""
+        p = self.params
+        self.counts.restarts += 1
+        prev = self._refused
+        if meas.has_velocity:
+            assert meas.vel_n_mps is not None and meas.vel_e_mps is not None
+            vel = np.array([meas.vel_n_mps, meas.vel_e_mps])
+            vcov = np.array(meas.vel_cov) if meas.vel_cov is not None else np.eye(2) * 0.04
+        elif prev is not None and 0.0 < meas.t_s - prev.t_s <= p.max_start_gap_s:
+            # The refused fixes agree with each other: their two-point velocity.
+            dt = meas.t_s - prev.t_s
+            vel = (np.array(meas.position()) - np.array(prev.position())) / dt
+            vcov = ((meas.position_cov() + prev.position_cov()) / dt**2
+                    + np.eye(2) * p.ct_accel_std_mps2**2 * dt)
+        else:
+            vel = xc[2:4].copy()
+            vcov = pc[2:4, 2:4] + np.eye(2) * p.restart_vel_std_mps**2
+        self._refused = None
+        self._init(meas.t_s, np.array(meas.position()), meas.position_cov(), vel, vcov)
+        self._accept(meas.t_s)
+
+    # ---- output --------------------------------------------------------------------------
+
+    def estimate(self, t_s: float) -> TrackEstimate | None:
+        """The combined state predicted to ``t_s`` (None before a track exists)."""
+        if self._models is None:
+            return None
+        dt = max(0.0, t_s - self._t)
+        if dt > 0.0:
+            models, mu = self._mixed_prediction(dt)
+        else:
+            models, mu = self._models, self._mu
+        x, p = self._combine(models, mu)
+        interval = self.report_interval_s
+        coasting = math.isfinite(interval) and dt > self.params.coast_after_periods * interval
+        return TrackEstimate(t_s, x, p, (float(mu[0]), float(mu[1])), dt, coasting)
+
+    def forecast(self, t_s: float, n_steps: int, dt_s: float) -> TargetForecast | None:
+        """The combined position and its covariance at t_s + j·dt_s, j = 0..n_steps."""
+        if self._models is None:
+            return None
+        x = np.empty(n_steps + 1)
+        y = np.empty(n_steps + 1)
+        cov = np.empty((n_steps + 1, 2, 2))
+        saved = (self._models, self._mu, self._t)
+        try:
+            dt0 = max(0.0, t_s - self._t)
+            if dt0 > 0.0:
+                self._models, self._mu = self._mixed_prediction(dt0)
+                self._t = t_s
+            for j in range(n_steps + 1):
+                if j > 0:
+                    self._models, self._mu = self._mixed_prediction(dt_s)
+                xc, pc = self._combine(self._models, self._mu)
+                x[j], y[j], cov[j] = xc[0], xc[1], pc[:2, :2]
+        finally:
+            self._models, self._mu, self._t = saved
+        return TargetForecast(t_s, dt_s, x, y, cov)
+
+    def mean_nis(self) -> float:
+        """Mean NIS of the measurements taken (2 for a consistent filter on 2-D fixes)."""
+        c = self.counts
+        return c.nis_sum / c.nis_n if c.nis_n else math.nan
+
+
+def _white_accel_q(dt: float, sigma_a: float) -> NDArray[np.float64]:
+    """Discrete white-noise-acceleration Q for [x, y, v_n, v_e, ω] (BLK Eq. 6.3.2-4)."""
+    q = np.zeros((N_X, N_X))
+    q2 = sigma_a**2
+    for pos, vel in ((0, 2), (1, 3)):
+        q[pos, pos] = q2 * dt**3 / 3.0
+        q[pos, vel] = q[vel, pos] = q2 * dt**2 / 2.0
+        q[vel, vel] = q2 * dt
+    return q
+
+
+# ---- one target's reports → measurements → the IMM -----------------------------------------
+
+SOURCE_PERIOD_S = {"radar": 2.5, "ais": 10.0, "mavlink": 1.0}
+"""Expected report interval by source when none is configured: a navigation radar's 2.5 s
+sweep; AIS Class A's longest interval under way (10 s at 0-14 kn on a steady course,
+ITU-R M.1371-5 Table 1); a MAVLink position stream at 1 Hz."""
+
+
+@dataclass(frozen=True, slots=True)
+class SourceNoise:
+    """1σ of one report of the source, as its measurement model takes it."""
+
+    position_std_m: float = 10.0
+    """A reported position (AIS's GNSS, MAVLink's RTK, a radar's TLL)."""
+    range_std_m: float = 10.0
+    bearing_std_rad: float = math.radians(0.5)
+    sog_std_mps: float = 0.1
+    """AIS SOG (0.1 kn steps plus the transponder's GNSS)."""
+    cog_std_rad: float = math.radians(1.0)
+    vel_std_mps: float = 0.2
+    """A N/E velocity per axis (MAVLink)."""
+
+    @classmethod
+    def for_source(cls, source: str, *, position_std_m: float = 0.0, range_std_m: float = 0.0,
+                   bearing_std_rad: float = 0.0, velocity_std_mps: float = 0.0) -> SourceNoise:
+        """The source's defaults, each overridden by a value > 0."""
+        base = {"radar": cls(position_std_m=10.0, range_std_m=10.0,
+                             bearing_std_rad=math.radians(0.5)),
+                "ais": cls(position_std_m=10.0, sog_std_mps=0.1,
+                           cog_std_rad=math.radians(1.0)),
+                "mavlink": cls(position_std_m=0.05, vel_std_mps=0.05)}.get(source, cls())
+        return cls(
+            position_std_m=position_std_m or base.position_std_m,
+            range_std_m=range_std_m or base.range_std_m,
+            bearing_std_rad=bearing_std_rad or base.bearing_std_rad,
+            sog_std_mps=velocity_std_mps or base.sog_std_mps,
+            cog_std_rad=base.cog_std_rad,
+            vel_std_mps=velocity_std_mps or base.vel_std_mps,
+        )
+
+
+SAME_FIX_FRACTION = 0.4
+"""Reports of one target closer together than this share of the source's period (and than
+`SAME_FIX_MAX_S`) are one fix: a radar sweep's TTM and TLL, a MAVLink GLOBAL_POSITION_INT and
+FOLLOW_TARGET of one instant."""
+SAME_FIX_MAX_S = 0.5
+RADAR_VELOCITY_FOR_START = True
+"""A radar's SOG/COG (its own tracker's output, not a measurement) starts a track; it is
+never fused afterwards."""
+
+
+def _num(v: object) -> float | None:
+    return (float(v) if isinstance(v, int | float) and not isinstance(v, bool)
+            and math.isfinite(v) else None)
+
+
+class TargetFeed:
+    """One target's reports of one source, one measurement per fix, into an `ImmTracker`.
+
+    ``update(report, own_xy, to_ned)`` takes anything with the fields of
+    ``drivers.messages.TargetObservation`` (t, lat_deg, lon_deg, range_m, bearing_rad,
+    sog_mps, cog_rad). Radar: the TTM's range and bearing are the measurement (polar model);
+    a TLL of the same sweep is the same fix and is dropped; a TLL alone is a position with
+    the polar noise converted. AIS: position and SOG/COG. MAVLink: position and N/E velocity.
+    """
+
+    def __init__(self, source: str, noise: SourceNoise | None = None,
+                 params: TrackerParams | None = None, *, period_s: float | None = None,
+                 forecast_steps: int = 30, forecast_dt_s: float = 1.0) -> None:
+        self.source = source
+        self.noise = noise or SourceNoise.for_source(source)
+        self.period_s = float(period_s or SOURCE_PERIOD_S.get(source, 1.0))
+        self.imm = ImmTracker(params)
+        self.forecast_steps = forecast_steps
+        self.forecast_dt_s = forecast_dt_s
+        self._last_fix_t = -math.inf
+        self.duplicates = 0
+        """Reports dropped as a second sentence of a fix already taken."""
+        self.unusable = 0
+        """Reports with no usable position (absurd, or no own ship / origin to place them)."""
+        self._held_course = 0.0
+
+    def measurement(self, report: object, own_xy: tuple[float, float] | None,
+                    to_ned: object = None) -> Measurement | None:
+        """The report as a `Measurement` (None if it has no usable position)."""
+        t = _num(getattr(report, "t", None))
+        lat, lon = _num(getattr(report, "lat_deg", None)), _num(getattr(report, "lon_deg", None))
+        rng, brg = _num(getattr(report, "range_m", None)), _num(getattr(report, "bearing_rad",
+                                                                        None))
+        sog, cog = _num(getattr(report, "sog_mps", None)), _num(getattr(report, "cog_rad", None))
+        n = self.noise
+        if t is None:
+            return None
+        vel: dict[str, object] = {}
+        use_vel = self.source in ("ais", "mavlink") or (
+            self.source == "radar" and RADAR_VELOCITY_FOR_START and not self.imm.started)
+        if use_vel and sog is not None and cog is not None and 0.0 <= sog <= 100.0:
+            if self.source == "mavlink":
+                cov = ((n.vel_std_mps**2, 0.0), (0.0, n.vel_std_mps**2))
+            elif self.source == "ais":
+                cov = ais_sog_cog_cov(sog, cog, n.sog_std_mps, n.cog_std_rad)
+            else:  # a radar's own tracker's velocity, loosely
+                cov = ((1.0, 0.0), (0.0, 1.0))
+            vel = {"vel_n_mps": sog * math.cos(cog), "vel_e_mps": sog * math.sin(cog),
+                   "vel_cov": cov}
+        if rng is not None and brg is not None and own_xy is not None:
+            if not 0.0 <= rng <= 1.0e6 or not all(math.isfinite(v) for v in own_xy):
+                return None
+            return Measurement(t, range_m=rng, bearing_rad=brg, own_x_m=float(own_xy[0]),
+                               own_y_m=float(own_xy[1]), range_std_m=n.range_std_m,
+                               bearing_std_rad=n.bearing_std_rad, **vel)  # type: ignore[arg-type]
+        if lat is not None and lon is not None and callable(to_ned):
+            if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+                return None
+            xy = to_ned(lat, lon)
+            if xy is None or not all(math.isfinite(v) for v in xy):
+                return None
+            std = n.position_std_m
+            if self.source == "radar" and own_xy is not None:
+                # A TLL alone: the radar's polar error, as a circle of the larger axis.
+                r = math.hypot(xy[0] - own_xy[0], xy[1] - own_xy[1])
+                std = max(n.range_std_m, r * n.bearing_std_rad)
+            return Measurement(t, x_m=float(xy[0]), y_m=float(xy[1]), pos_std_m=std,
+                               **vel)  # type: ignore[arg-type]
+        return None
+
+    def update(self, report: object, own_xy: tuple[float, float] | None = None,
+               to_ned: object = None) -> bool:
+        """Take one report; True if it updated the track."""
+        t = _num(getattr(report, "t", None))
+        has_fix = any(_num(getattr(report, k, None)) is not None
+                      for k in ("lat_deg", "range_m"))
+        if t is None or not has_fix:
+            return False
+        if abs(t - self._last_fix_t) < min(SAME_FIX_FRACTION * self.period_s, SAME_FIX_MAX_S):
+            self.duplicates += 1
+            return False
+        meas = self.measurement(report, own_xy, to_ned)
+        if meas is None:
+            self.unusable += 1
+            return False
+        self._last_fix_t = t
+        return self.imm.update(meas)
+
+    def track(self, t_s: float, *, with_forecast: bool = True) -> TargetTrack | None:
+        """The target at ``t_s`` as the controller takes it (None before a track exists)."""
+        est = self.imm.estimate(t_s)
+        if est is None:
+            return None
+        px, py, vn, ve, w = (float(v) for v in est.x)
+        p = self.imm.params
+        speed = math.hypot(vn, ve)
+        cov = tuple(tuple(float(v) for v in row) for row in est.cov[:4, :4])
+        fc = (self.imm.forecast(t_s, self.forecast_steps, self.forecast_dt_s)
+              if with_forecast else None)
+        turn = max(-p.turn_rate_max_rad_s, min(p.turn_rate_max_rad_s, w))
+        if speed < STOPPED_SPEED_MPS:
+            # A stopped target has no course: hold the last one so the zone stays put.
+            return TargetTrack(t_s, px, py, self._held_course, speed, 0.0, 0.0,
+                               covariance=cov, forecast=fc, coasting=est.coasting)
+        self._held_course = math.atan2(ve, vn)
+        return TargetTrack(t_s, px, py, self._held_course, speed, 0.0, turn,
+                           covariance=cov, forecast=fc, coasting=est.coasting)
+
+
+TRACK_TIMEOUT_PERIODS = 3.0
+"""A track is lost (the Target failsafe) after at least this many report intervals with no
+fix: two lost reports in a row (a radar's missed sweeps) are not a failsafe."""
+TRACK_TIMEOUT_MIN_S = 10.0
+"""... and not before this (FS_TGT_TMO's default)."""
+
+
+def track_timeout_s(period_s: float, timeout_s: float = TRACK_TIMEOUT_MIN_S) -> float:
+    """How old a track may get before it is lost: ``timeout_s``, but ≥ 3 report periods."""
+    return max(timeout_s, TRACK_TIMEOUT_PERIODS * period_s)
+
+
+STOPPED_SPEED_MPS = 0.15
+"""Below this speed the course is held and the turn rate is zero (a stopped target)."""

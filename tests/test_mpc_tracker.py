@@ -1,0 +1,122 @@
+"""The IMM target tracker: consistency (NEES), restarts, coasting, and one fix per sweep."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from benchmarks.bench_tracker import Score, run_one
+from drivers.messages import TargetObservation
+from drivers.radar import encode_tll, encode_ttm
+from drivers.targets import TargetDecoder
+from mpc.tracker import ImmTracker, Measurement, TargetFeed, TrackerParams, track_timeout_s
+from sitl.scenario import load_scenario
+
+SEEDS = 8
+
+
+@pytest.mark.parametrize("name", ["straight", "zigzag"])
+def test_nees_is_inside_its_95_percent_band(name: str) -> None:
+    """Over 8 seeds, the run's NEES of [x, y, v_n, v_e] lies in the 95% band of 4-dof NEES
+    averaged over 8 runs (chi-square 32 dof / 8): the covariance the controller gets is
+    neither optimistic nor pessimistic, on a straight track and on a ±3°/s zig-zag."""
+    sc = load_scenario(name)
+    old, imm = Score(), Score()
+    for seed in range(SEEDS):
+        run_one(sc, seed, old, imm)
+    mean, lo, hi, _ = imm.nees_summary()
+    assert lo == pytest.approx(chi2.ppf(0.025, 4 * SEEDS) / SEEDS)
+    assert lo <= mean <= hi, f"{name}: NEES {mean:.2f} outside [{lo:.2f}, {hi:.2f}]"
+    assert imm.restarts == 0 and imm.lost_s == 0.0
+
+
+def test_dropouts_coast_and_never_restart_to_zero_speed() -> None:
+    """A 0.2 Hz, 10 m radar losing the target for 30 s in turns: no restart, no made-up
+    stop, no loss outside the dropouts."""
+    sc = load_scenario("radar-sparse")
+    old, imm = Score(), Score()
+    for seed in range(3):
+        run_one(sc, seed, old, imm)
+    assert imm.zero_speed_restarts == 0
+    assert imm.restarts == 0
+    assert imm.lost_s == 0.0
+
+
+def _polar(t: float, x: float, y: float, sigma_r: float = 3.0) -> Measurement:
+    return Measurement(t, range_m=math.hypot(x, y), bearing_rad=math.atan2(y, x),
+                       range_std_m=sigma_r, bearing_std_rad=math.radians(0.3))
+
+
+def test_a_fix_without_velocity_makes_no_track_until_the_second() -> None:
+    """A radar fix alone says nothing of speed: no track (not a zero-speed one) until a
+    second fix gives the velocity."""
+    tr = ImmTracker()
+    assert tr.update(_polar(0.0, 400.0, 0.0))
+    assert tr.estimate(0.0) is None
+    assert tr.update(_polar(2.5, 417.5, 0.0))
+    est = tr.estimate(2.5)
+    assert est is not None and est.x[2] == pytest.approx(7.0, abs=2.5)
+
+
+def test_coasting_grows_the_covariance_and_says_so() -> None:
+    """Between fixes the track is the prediction; past 1.5 report intervals it is coasting,
+    with a covariance growing with the silence, and its speed kept."""
+    tr = ImmTracker()
+    for k in range(20):
+        tr.update(_polar(2.5 * k, 400.0 + 17.5 * k, 0.0))
+    t_last = 2.5 * 19
+    fresh = tr.estimate(t_last + 1.0)
+    late = tr.estimate(t_last + 20.0)
+    assert fresh is not None and late is not None
+    assert not fresh.coasting and late.coasting
+    assert np.trace(late.cov[:2, :2]) > 4.0 * np.trace(fresh.cov[:2, :2])
+    assert math.hypot(late.x[2], late.x[3]) == pytest.approx(7.0, abs=0.3)
+
+
+def test_a_jump_is_gated_and_a_persistent_one_restarts_on_the_last_velocity() -> None:
+    """One fix 200 m off is refused; fixes that stay there restart the track, keeping the
+    speed it had (never 0)."""
+    tr = ImmTracker(TrackerParams(misses_before_restart=3))
+    for k in range(20):
+        tr.update(_polar(2.5 * k, 400.0 + 17.5 * k, 0.0))
+    assert not tr.update(_polar(50.0, 400.0 + 17.5 * 20, 200.0))
+    assert tr.counts.gated == 1
+    for k in range(21, 23):
+        tr.update(_polar(2.5 * k, 400.0 + 17.5 * k, 200.0))
+    assert tr.counts.restarts == 1
+    est = tr.estimate(2.5 * 22)
+    assert est is not None and est.x[1] == pytest.approx(200.0, abs=10.0)
+    assert math.hypot(est.x[2], est.x[3]) == pytest.approx(7.0, abs=0.5)
+
+
+def test_gate_is_the_documented_chi_square_quantile() -> None:
+    """The gate passes 99.99% of true fixes: chi-square(2) at 0.9999 = 18.4."""
+    assert TrackerParams().gate_nis == pytest.approx(18.42, abs=0.01)
+
+
+def test_ttm_and_tll_of_one_sweep_are_one_observation() -> None:
+    """A radar's sweep sent as TTM + TLL (one timestamp) is one fix for the tracker."""
+    dec = TargetDecoder("radar")
+    feed = TargetFeed("radar", period_s=2.5)
+    to_ned = lambda lat, lon: ((lat - 50.0) * 111_000.0, (lon + 1.0) * 70_000.0)  # noqa: E731
+    taken = 0
+    for k in range(4):
+        t = 2.5 * k
+        data = (encode_ttm(target_number=1, range_m=400.0 + 17.5 * k, bearing_rad=0.0,
+                           sog_mps=7.0, cog_rad=0.0, name="T", fix_time_s=t)
+                + encode_tll(target_number=1, lat_deg=50.0 + (400.0 + 17.5 * k) / 111_000.0,
+                             lon_deg=-1.0, name="T", fix_time_s=t))
+        obs = dec.feed(data, t)
+        assert len(obs) == 2 and all(isinstance(o, TargetObservation) for o in obs)
+        taken += sum(feed.update(o, (0.0, 0.0), to_ned) for o in obs)
+    assert taken == 4 and feed.duplicates == 4
+    assert feed.imm.counts.accepted == 4
+
+
+def test_track_timeout_is_at_least_three_report_periods() -> None:
+    """A 0.2 Hz radar's track is lost after 15 s, not FS_TGT_TMO's 10 s."""
+    assert track_timeout_s(5.0, 10.0) == 15.0
+    assert track_timeout_s(1.0, 10.0) == 10.0

@@ -1,0 +1,76 @@
+"""`sitl run` and `autopilot sim` measure the same system, and a 0.2 Hz radar is no fault.
+
+Both take the scenario's target through the same path (the source's bytes, the driver's
+decoder, mpc.tracker.TargetFeed) with the same target noise (one SeedSequence, spawned
+alike). What differs is the daemon's own-ship navigation (two GNSS antennas, baseline
+heading) against the evaluator's noisy truth, and the operator's arming before FOLLOW, so
+the metrics agree within PARITY_TOLERANCE, not exactly. Runs are cut to DURATION_S to keep
+the test short on two cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from autopilot.sim import simulate
+from autopilot.vtime import VirtualTimeEventLoop
+from sitl.evaluate import run_scenario
+from sitl.scenario import Scenario, builtin_scenarios, load_scenario
+
+DURATION_S = 200.0
+PARITY_TOLERANCE = {
+    # metric: (absolute, relative): |a − b| ≤ absolute + relative × max(|a|, |b|)
+    "range_rms_m": (2.0, 0.25),
+    "range_min_m": (5.0, 0.05),
+    "in_zone_fraction": (0.05, 0.0),
+    "settle_s": (10.0, 0.15),
+}
+"""How far `sitl run` and `autopilot sim` may differ, metric by metric."""
+
+
+def _sim(sc: Scenario, run_dir: Path, duration_s: float | None) -> tuple[dict[str, Any], set]:
+    failsafes: set[str] = set()
+    args = argparse.Namespace(
+        scenario=sc, controller="bompc", duration=duration_s, seed=None, realtime=False,
+        speed=1.0, gcs=["udpin:127.0.0.1:0"], out=None, json=True, no_plots=True,
+        gnss_protocol="nmea",
+        step_listeners=[lambda report: failsafes.update(report.failsafes)])
+    with asyncio.Runner(loop_factory=VirtualTimeEventLoop) as runner:
+        out = runner.run(simulate(args, run_dir))
+    return out, failsafes
+
+
+def _close(key: str, a: Any, b: Any) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    absolute, relative = PARITY_TOLERANCE[key]
+    return abs(a - b) <= absolute + relative * max(abs(a), abs(b))
+
+
+@pytest.mark.parametrize("name", builtin_scenarios())
+def test_sitl_run_and_autopilot_sim_agree(name: str, tmp_path: Path) -> None:
+    """On every built-in scenario the two give the same metrics within the tolerance."""
+    sc = load_scenario(name)
+    out, _ = _sim(sc, tmp_path, DURATION_S)
+    sim_m = out["result"].metrics
+    run_m = run_scenario(sc, "bompc", duration_s=DURATION_S).metrics
+    off = {k: (sim_m[k], run_m[k]) for k in PARITY_TOLERANCE if not _close(k, sim_m[k],
+                                                                            run_m[k])}
+    assert not off, f"{name}: autopilot sim vs sitl run differ: {off}"
+
+
+def test_a_slow_radar_without_faults_raises_no_failsafe_and_keeps_its_link(
+        tmp_path: Path) -> None:
+    """radar-sparse's 0.2 Hz radar with its dropouts removed: the daemon's target link never
+    drops (one connection for the whole run) and the Target failsafe never fires."""
+    sc = dataclasses.replace(load_scenario("radar-sparse"), faults=())
+    out, failsafes = _sim(sc, tmp_path, 300.0)
+    assert "Target" not in failsafes
+    assert out["world"].connections["target"] == 1
+    assert out["follow_t_s"] is not None
