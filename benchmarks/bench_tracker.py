@@ -143,7 +143,7 @@ def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
             for h in HORIZONS_S:
                 old.err[h].append(math.hypot(pred.x_m[h] - future[h].x_m,
                                              pred.y_m[h] - future[h].y_m))
-            x_o, p_o = f_old._predict(max(0.0, t - f_old.last_update_s))  # noqa: SLF001
+            x_o, p_o = f_old._predict(max(0.0, t - f_old.last_update_s))
             d = tv - x_o[:4]
             nees_old.append(float(d @ np.linalg.solve(p_o[:4, :4], d)))
         # imm
@@ -214,17 +214,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--scenario", action="append", default=None)
     args = p.parse_args(argv)
     names = args.scenario or list(DEFAULT_SCENARIOS)
-    head = ("scenario", "tracker") + tuple(f"rms{h}s_m" for h in HORIZONS_S) + (
-        "nees", "band95", "in_band", "restarts", "zero_v", "lost_s")
+    head = ("scenario", "tracker", *(f"rms{h}s_m" for h in HORIZONS_S),
+            "nees", "band95", "in_band", "restarts", "zero_v", "lost_s")
     print(f"{args.seeds} seeds per scenario; NEES on [x, y, v_n, v_e] (4 dof)")
     print("  ".join(f"{h:>12}" for h in head))
     for name in names:
         old, imm = score(name, args.seeds)
         for label, s in (("old", old), ("imm", imm)):
             mean, lo, hi, inside = s.nees_summary()
-            row = [name, label] + [f"{s.rms(h):.1f}" for h in HORIZONS_S] + [
-                f"{mean:.2f}", f"{lo:.2f}-{hi:.2f}", f"{inside:.2f}", str(s.restarts),
-                str(s.zero_speed_restarts), f"{s.lost_s / args.seeds:.0f}"]
+            row = [name, label, *(f"{s.rms(h):.1f}" for h in HORIZONS_S),
+                   f"{mean:.2f}", f"{lo:.2f}-{hi:.2f}", f"{inside:.2f}", str(s.restarts),
+                   str(s.zero_speed_restarts), f"{s.lost_s / args.seeds:.0f}"]
             print("  ".join(f"{c:>12}" for c in row))
         ratio = imm.rms(10) / old.rms(10)
         print(f"{'':>12}  10 s-ahead RMS imm/old = {ratio:.2f}")

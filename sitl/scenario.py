@@ -130,8 +130,6 @@ class TargetSourceSpec:
     bearing_sigma_rad: float = 0.0
     reports_velocity: bool = False
     velocity_sigma_mps: float = 0.0
-    warmup_s: float = 30.0
-    """Fixes start this long before t = 0, so the track is established when control starts."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -503,7 +501,6 @@ def _target_source(t: _Table) -> TargetSourceSpec:
                                                 lo=0.0, hi=45.0)),
         reports_velocity=t.boolean("reports_velocity", d["reports_velocity"]),
         velocity_sigma_mps=t.number("velocity_sigma_mps", d["velocity_sigma_mps"], lo=0.0),
-        warmup_s=t.number("warmup_s", 30.0, lo=0.0, hi=3600.0),
     )
     t.done()
     return spec
