@@ -257,7 +257,10 @@ class TargetTracker:
             return None
         values = (tr.t_s, tr.x_m, tr.y_m, tr.course_rad, tr.speed_mps, tr.speed_rate_mps2,
                   tr.turn_rate_rad_s)
-        return tr if _finite(*values) else None
+        fc = tr.forecast
+        finite = (_finite(*values) and all(_finite(*row) for row in tr.covariance or ())
+                  and (fc is None or _finite(*fc.x_m, *fc.y_m, *fc.pos_cov.ravel())))
+        return tr if finite else None
 
     def lat_lon(
         self, t: float, to_geodetic: ToGeodetic | None = None

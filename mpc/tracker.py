@@ -60,6 +60,8 @@ N_X = 5
 MODELS = ("cv", "ct")
 PREDICT_STEP_S = 1.0
 """Longest step of one EKF prediction."""
+IEKF_ITERATIONS = 3
+"""Relinearisations of a polar update (the iterated EKF)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -159,7 +161,20 @@ class Measurement:
                                self.vel_n_mps, self.vel_e_mps) if v is not None]
         if self.vel_cov is not None:
             values += [*self.vel_cov[0], *self.vel_cov[1]]
-        return all(math.isfinite(v) for v in values)
+        if not all(math.isfinite(v) for v in values):
+            return False
+        x, y = self.position()
+        speed = (math.hypot(self.vel_n_mps, self.vel_e_mps)
+                 if self.vel_n_mps is not None and self.vel_e_mps is not None else 0.0)
+        stds = [self.pos_std_m] if not self.polar else [self.range_std_m, self.bearing_std_rad]
+        return (abs(x) <= MAX_POSITION_M and abs(y) <= MAX_POSITION_M
+                and speed <= MAX_SPEED_MPS and all(s > 0.0 for s in stds))
+
+
+MAX_POSITION_M = 1.0e7
+"""A position further than this from the origin is absurd (the tangent plane is local)."""
+MAX_SPEED_MPS = 100.0
+"""A reported speed above this is absurd for a vessel."""
 
 
 def ais_sog_cog_cov(sog_mps: float, cog_rad: float, sog_std_mps: float,
@@ -400,16 +415,28 @@ class ImmTracker:
         lik = np.empty(len(MODELS))
         new = []
         for j, m in enumerate(models):
+            # Likelihood on the prediction; the state by the iterated EKF (BLK Sec. 10.3.2):
+            # a polar fix after a long coast is relinearised at the updated position.
             z, hx, h, rm = self._h(meas, m.x)
             nu = z - hx
             s = h @ m.p @ h.T + rm
             s = 0.5 * (s + s.T)
-            k = np.linalg.solve(s, h @ m.p).T
-            i_kh = np.eye(N_X) - k @ h
-            p = i_kh @ m.p @ i_kh.T + k @ rm @ k.T  # Joseph form
-            new.append(_Model(m.x + k @ nu, 0.5 * (p + p.T)))
             _sign, logdet = np.linalg.slogdet(2.0 * math.pi * s)
             lik[j] = -0.5 * (float(nu @ np.linalg.solve(s, nu)) + logdet)
+            x_i = m.x
+            for _ in range(IEKF_ITERATIONS if meas.polar else 1):
+                z, hx, h, rm = self._h(meas, x_i)
+                s = h @ m.p @ h.T + rm
+                s = 0.5 * (s + s.T)
+                k = np.linalg.solve(s, h @ m.p).T
+                x_i = m.x + k @ (z - hx - h @ (m.x - x_i))
+            i_kh = np.eye(N_X) - k @ h
+            p = i_kh @ m.p @ i_kh.T + k @ rm @ k.T  # Joseph form
+            new.append(_Model(x_i, 0.5 * (p + p.T)))
+        if not all(np.all(np.isfinite(m.x)) and np.all(np.isfinite(m.p)) for m in new) or not \
+                np.all(np.isfinite(lik)):
+            c.rejected += 1  # a numerically absurd update is refused, the track kept
+            return False
         lik -= lik.max()
         mu = np.exp(lik) * c_bar
         self._mu = mu / mu.sum()

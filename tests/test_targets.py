@@ -259,6 +259,12 @@ def test_random_observations_never_raise_or_give_a_non_finite_track(
     for t in (t_query, *(o.t for o in observations[-3:])):
         track = tr.track(t)
         if track is not None:
-            assert all(math.isfinite(getattr(track, f.name)) for f in dataclasses.fields(track))
+            scalars = [f.name for f in dataclasses.fields(track)
+                       if f.name not in ("covariance", "forecast", "coasting")]
+            assert all(math.isfinite(getattr(track, name)) for name in scalars)
+            assert np.all(np.isfinite(np.asarray(track.covariance, dtype=float)))
+            fc = track.forecast
+            assert fc is not None and np.all(np.isfinite(fc.x_m)) and np.all(
+                np.isfinite(fc.pos_cov))
         tr.lat_lon(t)
         tr.age_s(t)
