@@ -76,8 +76,13 @@ def sim_config_text(scenario: Any, controller: str, gcs: list[str], vessel_path:
 
 
 def _target_source_lines(spec: Any) -> list[str]:
-    """The target source's rate and noise, as `sitl run`'s tracker takes them (0: default)."""
-    return [f"rate_hz = {float(spec.rate_hz)!r}",
+    """The target source's rate and noise, as `sitl run`'s tracker takes them (0: default).
+
+    On the AIS Class A schedule the expected rate is that of its longest interval."""
+    from sitl.target import AIS_CLASS_A_LONGEST_S
+
+    rate = 1.0 / AIS_CLASS_A_LONGEST_S if spec.schedule == "ais-class-a" else spec.rate_hz
+    return [f"rate_hz = {float(rate)!r}",
             f"position_sigma_m = {float(spec.position_sigma_m)!r}",
             f"range_sigma_m = {float(spec.range_sigma_m)!r}",
             f"bearing_sigma_deg = {math.degrees(spec.bearing_sigma_rad)!r}",

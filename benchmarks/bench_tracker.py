@@ -84,8 +84,9 @@ def _own_xy(traj: TargetTrajectory, t: float, behind_m: float) -> tuple[float, f
 
 
 def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
-            params: TrackerParams | None = None) -> None:
-    """One seed of one scenario: both trackers on the same reports."""
+            params: TrackerParams | None = None, *, forecasts: bool = True) -> None:
+    """One seed of one scenario: both trackers on the same reports (``forecasts`` False:
+    NEES, restarts and losses only)."""
     spec = sc.target_source
     traj = TargetTrajectory(sc.target, sc.duration_s + max(HORIZONS_S) + 60.0)
     rng = np.random.default_rng(seed)
@@ -131,8 +132,8 @@ def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
         truth = traj.state(t)
         tv = np.array([truth.x_m, truth.y_m, truth.speed_mps * math.cos(truth.course_rad),
                        truth.speed_mps * math.sin(truth.course_rad)])
-        in_drop = any(a <= t < b + 1.0 / spec.rate_hz for a, b in drops)
-        future = {h: traj.state(t + h) for h in HORIZONS_S}
+        in_drop = any(a <= t < b + sensor.period_s for a, b in drops)
+        future = {h: traj.state(t + h) for h in HORIZONS_S} if forecasts else {}
         # old
         tr = f_old.track(t)
         if tr is None:
@@ -140,7 +141,7 @@ def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
             old.lost_s += 0.0 if in_drop else 1.0
         else:
             pred = predict_target(tr, max(HORIZONS_S), 1.0)
-            for h in HORIZONS_S:
+            for h in future:
                 old.err[h].append(math.hypot(pred.x_m[h] - future[h].x_m,
                                              pred.y_m[h] - future[h].y_m))
             x_o, p_o = f_old._predict(max(0.0, t - f_old.last_update_s))
@@ -148,12 +149,13 @@ def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
             nees_old.append(float(d @ np.linalg.solve(p_o[:4, :4], d)))
         # imm
         est = f_imm.estimate(t)
-        fc = f_imm.forecast(t, max(HORIZONS_S), 1.0)
-        if est is None or fc is None:
+        fc = f_imm.forecast(t, max(HORIZONS_S), 1.0) if forecasts else None
+        if est is None:
             nees_imm.append(math.nan)
             imm.lost_s += 0.0 if in_drop else 1.0
         else:
-            for h in HORIZONS_S:
+            for h in future:
+                assert fc is not None
                 imm.err[h].append(math.hypot(fc.x_m[h] - future[h].x_m,
                                              fc.y_m[h] - future[h].y_m))
             d = tv - est.x[:4]

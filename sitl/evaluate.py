@@ -138,7 +138,7 @@ class _TargetLink:
         self.plant = plant
         self.sim = TargetSim(spec, trajectory, plant, rng)
         self.feed = TargetFeed(spec.kind, scenario_source_noise(spec),
-                               period_s=1.0 / spec.rate_hz)
+                               period_s=self.sim.period_s)
         self.timeout_s = track_timeout_s(self.feed.period_s)
         self.faults = list(simulated_faults(sc))
         self._decode: Any
@@ -150,10 +150,10 @@ class _TargetLink:
         self._k = 0
 
     def advance(self, t: float) -> None:
-        """Send and take every report due by ``t`` (at k / rate_hz, as TargetSim serves them)."""
-        period = self.sim.period_s
-        while self._k * period <= t + 1e-9:
-            t_r = self._k * period
+        """Send and take every report due by ``t`` (at the times TargetSim serves them)."""
+        sensor = self.sim.sensor
+        while sensor.report_time(self._k) <= t + 1e-9:
+            t_r = sensor.report_time(self._k)
             self._k += 1
             while self.faults and self.faults[0].time_s <= t_r + 1e-9:
                 fault = self.faults.pop(0)

@@ -130,6 +130,9 @@ class TargetSourceSpec:
     bearing_sigma_rad: float = 0.0
     reports_velocity: bool = False
     velocity_sigma_mps: float = 0.0
+    schedule: str = "fixed"
+    """When reports come: ``fixed`` (every 1 / rate_hz) or ``ais-class-a`` (ITU-R M.1371
+    Class A intervals by speed and turn, sitl.target.ais_class_a_interval_s)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -476,8 +479,11 @@ def _zone(t: _Table) -> Zone:
     return Zone(d1_m=d1, d2_m=d2, d_t_m_per_rad=d_t)
 
 
+TARGET_SCHEDULES = ("fixed", "ais-class-a")
+
 _SOURCE_DEFAULTS: dict[str, dict[str, float | bool]] = {
-    # AIS class A underway at 14-23 kn reports every 6 s; SOG/COG come with each report.
+    # AIS: by default on the Class A schedule (rate_hz applies with schedule = "fixed");
+    # SOG/COG come with each report.
     "ais": {"rate_hz": 1.0 / 6.0, "position_sigma_m": 5.0, "range_sigma_m": 0.0,
             "bearing_sigma_deg": 0.0, "reports_velocity": True, "velocity_sigma_mps": 0.1},
     # A navigation radar's scan is 2.5 s; its error is polar (range and bearing).
@@ -501,6 +507,8 @@ def _target_source(t: _Table) -> TargetSourceSpec:
                                                 lo=0.0, hi=45.0)),
         reports_velocity=t.boolean("reports_velocity", d["reports_velocity"]),
         velocity_sigma_mps=t.number("velocity_sigma_mps", d["velocity_sigma_mps"], lo=0.0),
+        schedule=t.string("schedule", "ais-class-a" if kind == "ais" else "fixed",
+                          choices=TARGET_SCHEDULES),
     )
     t.done()
     return spec

@@ -151,8 +151,34 @@ class TargetTrajectory:
         return x, y, course, speed, turn_rate, speed_rate
 
 
+KNOT_MPS = 1852.0 / 3600.0
+AIS_TURNING_RATE_RAD_S = math.radians(5.0) / 30.0
+"""A Class A transponder counts as changing course above this rate of turn (5° in 30 s; the
+threshold is the transponder's, taken here as IEC 61993-2's heading-change criterion)."""
+
+
+def ais_class_a_interval_s(speed_mps: float, turn_rate_rad_s: float) -> float:
+    """Class A position-report interval under way, ITU-R M.1371-5 Annex 1 Table 1.
+
+    0-14 kn: 10 s (3⅓ s changing course); 14-23 kn: 6 s (2 s changing course); over 23 kn:
+    2 s.
+    """
+    kn = speed_mps / KNOT_MPS
+    turning = abs(turn_rate_rad_s) > AIS_TURNING_RATE_RAD_S
+    if kn > 23.0:
+        return 2.0
+    if kn > 14.0:
+        return 2.0 if turning else 6.0
+    return 10.0 / 3.0 if turning else 10.0
+
+
+AIS_CLASS_A_LONGEST_S = 10.0
+"""The longest Class A interval under way: what a daemon should expect at worst."""
+
+
 class TargetSensor:
-    """Noisy fixes of the target at the source's rate, the first at ``start_s``."""
+    """Noisy fixes of the target, the first at ``start_s``: every 1 / rate_hz, or on an AIS
+    Class A transponder's speed- and turn-dependent schedule (``schedule = "ais-class-a"``)."""
 
     def __init__(self, spec: TargetSourceSpec, trajectory: TargetTrajectory,
                  rng: np.random.Generator, start_s: float = 0.0) -> None:
@@ -161,17 +187,39 @@ class TargetSensor:
         self.rng = rng
         self.start_s = float(start_s)
         self._next_k = 0
+        self._times: list[float] = [self.start_s]
 
     @property
     def period_s(self) -> float:
-        """Time between fixes."""
+        """Nominal time between fixes (the longest interval on an AIS schedule)."""
+        if self.spec.schedule == "ais-class-a":
+            return AIS_CLASS_A_LONGEST_S
         return 1.0 / self.spec.rate_hz
+
+    def report_time(self, k: int) -> float:
+        """Time of fix k (k = 0 at ``start_s``)."""
+        if self.spec.schedule != "ais-class-a":
+            return self.start_s + k * (1.0 / self.spec.rate_hz)
+        while len(self._times) <= k:
+            t = self._times[-1]
+            st = self.trajectory.state(t)
+            self._times.append(t + ais_class_a_interval_s(st.speed_mps, st.turn_rate_rad_s))
+        return self._times[k]
+
+    def first_index_at_or_after(self, t_s: float) -> int:
+        """Index of the first fix at or after ``t_s``."""
+        k = 0
+        if self.spec.schedule != "ais-class-a":
+            return max(0, math.ceil((t_s - self.start_s) * self.spec.rate_hz - 1e-9))
+        while self.report_time(k) < t_s - 1e-9:
+            k += 1
+        return k
 
     def due(self, t_s: float) -> list[float]:
         """Times of the fixes not yet taken that fall at or before ``t_s``."""
         out = []
-        while self.start_s + self._next_k * self.period_s <= t_s + 1e-9:
-            out.append(self.start_s + self._next_k * self.period_s)
+        while self.report_time(self._next_k) <= t_s + 1e-9:
+            out.append(self.report_time(self._next_k))
             self._next_k += 1
         return out
 

@@ -3,7 +3,8 @@
 `TargetSim` takes the target's truth from `sitl.target.TargetTrajectory` and its noisy
 fixes from `sitl.target.TargetSensor.observe` (the evaluator's own noise model: cartesian
 for AIS and MAVLink, polar about own ship for radar), and encodes them as the real source
-does, at the scenario's ``rate_hz``:
+does, at the scenario's ``rate_hz`` (AIS: on a Class A transponder's speed-dependent schedule,
+sitl.target.ais_class_a_interval_s, unless the scenario says ``schedule = "fixed"``):
 
 - ``ais``: ``!AIVDM`` type 1 position reports (MMSI, lat/lon, SOG, COG, heading, UTC
   second), and type 5 static data with the name at the first report and every
@@ -79,8 +80,8 @@ class TargetSim:
 
     @property
     def period_s(self) -> float:
-        """Time between reports."""
-        return 1.0 / self.spec.rate_hz
+        """Nominal time between reports (sitl.target.TargetSensor.period_s)."""
+        return self.sensor.period_s
 
     # ---- fault hooks ---------------------------------------------------------------------
 
@@ -186,12 +187,11 @@ class TargetSim:
         await serve_until_closed(stream, lambda: self._emit(stream))
 
     async def _emit(self, stream: ByteStream) -> None:
-        """Report k at k/rate_hz; MAVLink adds a HEARTBEAT every second."""
-        period = self.period_s
-        k = self.clock.next_tick(period)
+        """Report k at the sensor's report_time(k); MAVLink adds a HEARTBEAT every second."""
+        k = self.sensor.first_index_at_or_after(self.clock.now())
         next_hb = self.clock.next_tick(MAVLINK_HEARTBEAT_PERIOD_S) * MAVLINK_HEARTBEAT_PERIOD_S
         while True:
-            t = k * period
+            t = self.sensor.report_time(k)
             await self.clock.sleep_until(t)
             data = b""
             if not self.silent_at(t):
