@@ -1,4 +1,7 @@
-"""Target state estimation and prediction.
+"""Target prediction (Eq. 4, for the controllers) and the former target filter.
+
+`TargetFilter` was the product's target filter before the IMM tracker (mpc/tracker.py); it
+is kept as the baseline that benchmarks/bench_tracker.py measures the tracker against.
 
 Raw differences of noisy fixes make a useless turn rate, so the target's position is
 filtered first: a linear Kalman filter on the Singer manoeuvring-target model (acceleration
