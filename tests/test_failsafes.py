@@ -92,6 +92,7 @@ antenna_x_m = -0.8
 rate_hz = 5.0
 [target]
 source = "ais"
+rate_hz = 1.0
 [control]
 d1_m = 7.0
 d2_m = 3.0
