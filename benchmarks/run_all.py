@@ -8,6 +8,6 @@ from pathlib import Path
 
 HERE = Path(__file__).parent
 
-for script in ("bench_model.py", "bench_controller.py", "bench_sim.py"):
+for script in ("bench_model.py", "bench_controller.py", "bench_sim.py", "bench_tracker.py"):
     print(f"== {script}", flush=True)
     subprocess.run([sys.executable, str(HERE / script)], check=True)
