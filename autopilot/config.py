@@ -1,16 +1,25 @@
 """The daemon's configuration: config.toml parsed once into a validated, frozen object.
 
-Every key is declared once here with its type and rule. A bad file is reported as one
-line per problem, each naming the key and the rule it breaks; nothing half-valid is used.
+Every key is declared once here with its type and rule, except the keys that seed a run-time
+parameter: their default, meaning and range are the parameter table's (autopilot/params.py),
+named here by `_param`. A bad file is reported as one line per problem, each naming the key
+and the rule it breaks; nothing half-valid is used.
 """
 
 from __future__ import annotations
 
+import ipaddress
 import math
+import os
+import re
+import socket
+import stat
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, get_type_hints
+
+from autopilot.params import CONSTRAINTS, PARAMS, SPECS
 
 
 class ConfigError(ValueError):
@@ -30,6 +39,22 @@ def _rule(
 
 def _f(default: Any, **rule: Any) -> Any:
     return field(default=default, metadata=_rule(**rule))
+
+
+def _param(name: str, *, flag: bool = False) -> Any:
+    """A key that seeds parameter `name`: its default and meaning are the table's, and its
+    value is checked against the table's range (`_check_seeded_params`). A choice takes the
+    table's labels as its words; `flag` makes a 0/1 parameter a true/false key."""
+    spec = SPECS[name]
+    default: Any
+    if spec.labels:
+        default = spec.labels[int(spec.default)]
+    elif flag:
+        default = bool(spec.default)
+    else:
+        default = int(spec.default) if spec.kind == "int" else float(spec.default)
+    meta = _rule(choices=spec.labels or None, doc=spec.description) | {"param": name}
+    return field(default=default, metadata=meta)
 
 
 @dataclass(frozen=True)
@@ -83,7 +108,7 @@ class TargetConfig:
     url: str = _f("", doc="transport URL for ais/radar; mavlink uses the GCS links")
     mmsi: int = _f(0, ge=0, le=999_999_999, doc="AIS: MMSI to follow (0 = first seen)")
     radar_target: int = _f(0, ge=0, le=99, doc="radar: TTM target number (0 = first)")
-    follow_sysid: int = _f(0, ge=0, le=255, doc="mavlink: FOLL_SYSID (0 = first seen)")
+    follow_sysid: int = _param("FOLL_SYSID")
     rate_hz: float = _f(0.0, ge=0.0, le=50.0,
                         doc="expected report rate; 0 = the source's (radar 0.4, AIS 0.1, "
                             "MAVLink 1)")
@@ -108,27 +133,28 @@ class ControlConfig:
     """The controller and its defaults (tunable at run time as parameters)."""
 
     controller: str = _f("bompc", choices=("bompc", "pid"))
-    period_s: float = _f(1.0, gt=0.0, le=10.0)
-    d1_m: float = _f(7.0, gt=0.0)
-    d2_m: float = _f(3.0, gt=0.0)
-    d_t_m_per_rad: float = _f(0.0, ge=0.0)
-    horizon_steps: int = _f(10, ge=1, le=100)
-    control_steps: int = _f(1, ge=1, le=100)
+    period_s: float = _f(1.0, ge=0.05, le=10.0, doc="T_c: a solve must fit in it")
+    d1_m: float = _param("TRK_D1")
+    d2_m: float = _param("TRK_D2")
+    d_t_m_per_rad: float = _param("TRK_DT")
+    horizon_steps: int = _param("MPC_NP")
+    control_steps: int = _param("MPC_NC")
     solver: str = _f("daqp")
-    speed_max_mps: float = _f(math.inf, gt=0.0)
+    speed_max_mps: float = _param("SPD_MAX")
 
 
 @dataclass(frozen=True)
 class FailsafeConfig:
     """Failsafe timeouts and actions."""
 
-    gnss_timeout_s: float = _f(1.5, gt=0.0)
-    heading_timeout_s: float = _f(1.5, gt=0.0)
-    target_timeout_s: float = _f(10.0, gt=0.0)
-    actuator_timeout_s: float = _f(1.0, gt=0.0)
-    gcs_timeout_s: float = _f(10.0, gt=0.0)
-    gcs_action: str = _f("hold", choices=("none", "hold"))
-    resume_follow: bool = _f(False)
+    gnss_timeout_s: float = _param("FS_GNSS_TMO")
+    heading_timeout_s: float = _param("FS_HDG_TMO")
+    target_timeout_s: float = _param("FS_TGT_TMO")
+    actuator_timeout_s: float = _param("FS_ACT_TMO")
+    actuator_action: str = _param("FS_ACT_ACT")
+    gcs_timeout_s: float = _param("FS_GCS_TMO")
+    gcs_action: str = _param("FS_GCS_ACT")
+    resume_follow: bool = _param("FS_RESUME", flag=True)
 
 
 @dataclass(frozen=True)
@@ -137,8 +163,8 @@ class LoggingConfig:
 
     dir: str = _f("logs")
     level: str = _f("info", choices=("debug", "info", "warning", "error"))
-    rotate_mb: float = _f(50.0, gt=0.0)
-    keep: int = _f(10, ge=1)
+    rotate_mb: float = _f(50.0, ge=0.01, le=10240.0)
+    keep: int = _f(10, ge=1, le=1000)
 
 
 @dataclass(frozen=True)
@@ -186,25 +212,21 @@ class Config:
 
 
 def param_seeds(cfg: Config) -> list[tuple[str, str, float]]:
-    """(config key, parameter name, value) for every parameter default config.toml seeds."""
-    c, f = cfg.control, cfg.failsafe
-    seeds: list[tuple[str, str, float]] = [
-        ("control.d1_m", "TRK_D1", c.d1_m),
-        ("control.d2_m", "TRK_D2", c.d2_m),
-        ("control.d_t_m_per_rad", "TRK_DT", c.d_t_m_per_rad),
-        ("control.horizon_steps", "MPC_NP", c.horizon_steps),
-        ("control.control_steps", "MPC_NC", c.control_steps),
-        ("target.follow_sysid", "FOLL_SYSID", cfg.target.follow_sysid),
-        ("failsafe.gnss_timeout_s", "FS_GNSS_TMO", f.gnss_timeout_s),
-        ("failsafe.heading_timeout_s", "FS_HDG_TMO", f.heading_timeout_s),
-        ("failsafe.target_timeout_s", "FS_TGT_TMO", f.target_timeout_s),
-        ("failsafe.actuator_timeout_s", "FS_ACT_TMO", f.actuator_timeout_s),
-        ("failsafe.gcs_timeout_s", "FS_GCS_TMO", f.gcs_timeout_s),
-        ("failsafe.gcs_action", "FS_GCS_ACT", 1 if f.gcs_action == "hold" else 0),
-        ("failsafe.resume_follow", "FS_RESUME", 1 if f.resume_follow else 0),
-    ]
-    if math.isfinite(c.speed_max_mps):  # the default, inf, leaves the table's SPD_MAX
-        seeds.append(("control.speed_max_mps", "SPD_MAX", c.speed_max_mps))
+    """(config key, parameter name, value) for every parameter a config key seeds.
+
+    The keys are the table's `config_key`s; a choice's word becomes its index, true/false 1/0.
+    """
+    seeds: list[tuple[str, str, float]] = []
+    for spec in PARAMS:
+        if not spec.config_key:
+            continue
+        section, key = spec.config_key.split(".")
+        value = getattr(getattr(cfg, section), key)
+        if spec.labels:
+            value = spec.labels.index(value)
+        elif isinstance(value, bool):
+            value = int(value)
+        seeds.append((spec.config_key, spec.name, value))
     return seeds
 
 
@@ -317,8 +339,6 @@ def _build(cls: type, table: Any, prefix: str, problems: list[str], where: str =
 
 def _check_params(table: Any, problems: list[str]) -> dict[str, float]:
     """[params]: known parameter names, numbers inside each parameter's range."""
-    from autopilot.params import PARAMS
-
     if not isinstance(table, dict):
         problems.append(f"params: must be a table (got {table!r})")
         return {}
@@ -347,13 +367,6 @@ def _close_match(key: str, names: list[str]) -> str:
 
 def _cross_checks(cfg: Config, problems: list[str]) -> None:
     """Rules that span keys, and the files the config names."""
-    if cfg.control.d2_m >= cfg.control.d1_m:
-        problems.append(
-            f"control.d2_m: must be < control.d1_m (got d2_m={cfg.control.d2_m:g}, "
-            f"d1_m={cfg.control.d1_m:g})"
-        )
-    if cfg.control.control_steps > cfg.control.horizon_steps:
-        problems.append("control.control_steps: must be ≤ control.horizon_steps")
     _check_seeded_params(cfg, problems)
     _check_paths(cfg, problems)
     _check_links(cfg, problems)
@@ -370,17 +383,15 @@ def _cross_checks(cfg: Config, problems: list[str]) -> None:
 
 
 def _check_seeded_params(cfg: Config, problems: list[str]) -> None:
-    """Every value config.toml seeds a parameter with obeys that parameter's own range.
+    """Every value config.toml seeds a parameter with obeys that parameter's range and the
+    table's cross-parameter rules, so a config that validates gives a usable ParamStore.
 
-    The config rules above are the loose, physical ones; the parameter table's are what the
-    daemon enforces, so a config that validates must also give a usable ParamStore.
+    A broken rule is reported at the [params] entry involved, else at the config key of the
+    rule's last parameter (TRK_D2 < TRK_D1: control.d2_m).
     """
-    from autopilot.params import CONSTRAINTS, PARAMS
-
-    specs = {s.name: s for s in PARAMS}
     all_in_range = True
     for key, name, value in param_seeds(cfg):
-        checked, why = specs[name].check(value)
+        checked, why = SPECS[name].check(value)
         if checked is None:
             problems.append(f"{key}: {why.removeprefix(f'{name}: ')} (parameter {name})")
             all_in_range = False
@@ -388,11 +399,12 @@ def _check_seeded_params(cfg: Config, problems: list[str]) -> None:
         return
     values = {s.name: s.default for s in PARAMS} | param_defaults(cfg)
     for message, holds, names in CONSTRAINTS:
+        if holds(values):
+            continue
         from_params = [n for n in names if n in cfg.params]
-        # Without a [params] entry the rule is the config's own (d2_m < d1_m, ...), checked above.
-        if from_params and not holds(values):
-            shown = ", ".join(f"{n}={values[n]:g}" for n in names)
-            problems.append(f"params.{from_params[0]}: {message} (got {shown})")
+        key = f"params.{from_params[0]}" if from_params else SPECS[names[-1]].config_key
+        shown = ", ".join(f"{n}={values[n]:g}" for n in names)
+        problems.append(f"{key}: {message} (got {shown})")
 
 
 def _expands(key: str, text: str, problems: list[str]) -> bool:
@@ -425,15 +437,37 @@ def _check_paths(cfg: Config, problems: list[str]) -> None:
     if key_file and _expands("gcs.signing_key_file", key_file, problems):
         key_path = cfg.resolve(key_file)
         if not key_path.is_file():
-            problems.append(f"gcs.signing_key_file: file not found ({str(key_path)!r})")
-    _expands("logging.dir", cfg.logging.dir, problems)
+            what = "not a file" if key_path.exists() else "file not found"
+            problems.append(f"gcs.signing_key_file: {what} ({str(key_path)!r})")
+        else:
+            from autopilot.gcs.signing import SigningKeyError, load_key
+
+            try:
+                load_key(key_path)
+            except SigningKeyError as exc:
+                problems.append(f"gcs.signing_key_file: {_one_line(exc, str(key_path))}")
+    if _expands("logging.dir", cfg.logging.dir, problems):
+        _check_log_dir(cfg.resolve(cfg.logging.dir), problems)
+
+
+def _check_log_dir(path: Path, problems: list[str]) -> None:
+    """The log folder is a folder the daemon can write, or can be made in one it can."""
+    probe = path
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir():
+        named = "is" if probe == path else f"would be inside {str(probe)!r}, which is"
+        problems.append(f"logging.dir: {str(path)!r} {named} not a folder")
+    elif not os.access(probe, os.W_OK | os.X_OK):
+        problems.append(f"logging.dir: {str(probe)!r} is not writable")
 
 
 def _check_links(cfg: Config, problems: list[str]) -> None:
     """Every device URL and ground-station endpoint is one its transport can open."""
-    from autopilot.gcs_transport import LinkEndpoint
+    from autopilot.gcs.transport import LinkEndpoint
     from drivers.transport import parse_url
 
+    before = len(problems)
     urls = {"gnss.bow.url": cfg.gnss.bow.url, "gnss.stern.url": cfg.gnss.stern.url,
             "actuators.url": cfg.actuators.url, "target.url": cfg.target.url}
     for key, url in urls.items():
@@ -443,6 +477,8 @@ def _check_links(cfg: Config, problems: list[str]) -> None:
             parse_url(url)
         except ValueError as exc:  # BadUrlError, or int() of a digit str.isdigit() admits
             problems.append(f"{key}: {_one_line(exc, url)}")
+        else:
+            _check_device_url(key, url, problems)
     if not cfg.gcs.endpoints:
         problems.append("gcs.endpoints: needs at least one endpoint")
     for text in cfg.gcs.endpoints:
@@ -450,6 +486,146 @@ def _check_links(cfg: Config, problems: list[str]) -> None:
             LinkEndpoint.parse(text)
         except ValueError as exc:  # EndpointError, or as above
             problems.append(f"gcs.endpoints: {_one_line(exc, text)}")
+        else:
+            _check_endpoint(text, problems)
+    if len(problems) == before:  # every URL parsed: compare them
+        _check_unique_links(cfg, problems)
+
+
+_LABEL = r"(?!-)[A-Za-z0-9-]{1,63}(?<!-)"
+_HOSTNAME = re.compile(rf"^(?=.{{1,253}}$){_LABEL}(\.{_LABEL})*\.?$")
+_BAUD_TYPO = re.compile(r"^(.+):([A-Za-z0-9_]+)$")
+
+
+def _check_host(key: str, text: str, host: str, problems: list[str]) -> None:
+    """A host is an IP literal, or a well-formed name that resolves now."""
+    if host.startswith("[") and host.endswith("]"):
+        host = host[1:-1]
+    if ":" in host:  # IPv6 literal
+        try:
+            ipaddress.IPv6Address(host.split("%", 1)[0])
+        except ValueError:
+            problems.append(f"{key}: {text!r}: host {host!r} is not an IPv6 address")
+        return
+    if re.fullmatch(r"[0-9.]+", host):
+        try:
+            ipaddress.IPv4Address(host)
+        except ValueError:
+            problems.append(f"{key}: {text!r}: host {host!r} is not an IPv4 address")
+        return
+    if not _HOSTNAME.match(host):
+        hint = " (no '//' after the scheme)" if host.startswith("/") else ""
+        problems.append(f"{key}: {text!r}: host {host!r} is not an address or host name{hint}")
+        return
+    try:
+        socket.getaddrinfo(host, None)
+    except (OSError, UnicodeError):
+        problems.append(f"{key}: {text!r}: host {host!r} does not resolve")
+
+
+def _serial_problem(key: str, text: str, path: str, problems: list[str]) -> None:
+    """A serial device: a typo'd baud or a path that can never be a serial device."""
+    p = Path(path)
+    typo = _BAUD_TYPO.match(path)
+    if typo and not p.exists() and not typo[2].isdigit():
+        problems.append(f"{key}: {text!r}: baud {typo[2]!r} is not a number")
+        return
+    try:
+        mode = p.stat().st_mode
+    except OSError:
+        return  # absent now: a warning (config_warnings), it may be plugged in later
+    if not stat.S_ISCHR(mode):
+        kind = "a folder" if stat.S_ISDIR(mode) else "a regular file" if stat.S_ISREG(
+            mode) else "not a character device"
+        problems.append(f"{key}: {text!r}: {path!r} is {kind}, not a serial device")
+
+
+def _check_device_url(key: str, url: str, problems: list[str]) -> None:
+    """A device URL that parsed: its host or its serial device path."""
+    from drivers.transport import parse_url
+
+    ep = parse_url(url)
+    if ep.scheme == "serial":
+        _serial_problem(key, url, ep.path, problems)
+    elif ep.scheme in ("tcp", "udpout", "tcpin", "udpin"):
+        _check_host(key, url, ep.host, problems)
+
+
+def _check_endpoint(text: str, problems: list[str]) -> None:
+    """A ground-station endpoint that parsed: its host or its serial device path."""
+    from autopilot.gcs.transport import LinkEndpoint
+
+    ep = LinkEndpoint.parse(text)
+    if ep.kind == "serial":
+        _serial_problem("gcs.endpoints", text, ep.device, problems)
+    else:
+        _check_host("gcs.endpoints", text, ep.host, problems)
+
+
+def _listeners(cfg: Config) -> list[tuple[str, str, str, str, int]]:
+    """(key, text, protocol, host, port) of every socket the daemon binds, and every device."""
+    from autopilot.gcs.transport import LinkEndpoint
+    from drivers.transport import parse_url
+
+    out: list[tuple[str, str, str, str, int]] = []
+    for key, url in (("gnss.bow.url", cfg.gnss.bow.url), ("gnss.stern.url", cfg.gnss.stern.url),
+                     ("actuators.url", cfg.actuators.url), ("target.url", cfg.target.url)):
+        if not url:
+            continue
+        ep = parse_url(url)
+        if ep.scheme == "serial":
+            out.append((key, url, "serial", os.path.realpath(ep.path), 0))
+        elif ep.scheme in ("udpin", "tcpin"):
+            out.append((key, url, ep.scheme[:3], ep.host, ep.port))
+    for text in cfg.gcs.endpoints:
+        le = LinkEndpoint.parse(text)
+        if le.kind == "serial":
+            out.append(("gcs.endpoints", text, "serial", os.path.realpath(le.device), 0))
+        elif le.kind in ("udpin", "tcpin"):
+            out.append(("gcs.endpoints", text, le.kind[:3], le.host, le.port))
+    return out
+
+
+def _check_unique_links(cfg: Config, problems: list[str]) -> None:
+    """No two links bind the same port (a wildcard host overlaps every host) or open one device."""
+    seen: list[tuple[str, str, str, str, int]] = []
+    for item in _listeners(cfg):
+        key, text, proto, host, port = item
+        for other in seen:
+            if proto != other[2]:
+                continue
+            if proto == "serial":
+                clash = host == other[3]
+            else:
+                wild = {"0.0.0.0", "::", ""}
+                clash = port != 0 and port == other[4] and (
+                    host == other[3] or host in wild or other[3] in wild)
+            if clash:
+                what = "device" if proto == "serial" else f"{proto.upper()} port {port}"
+                problems.append(f"{key}: {text!r} uses the same {what} as {other[0]} "
+                                f"{other[1]!r} (duplicated endpoint)")
+                break
+        else:
+            seen.append(item)
+
+
+def config_warnings(cfg: Config) -> list[str]:
+    """Lines about a usable config that the operator should know: devices absent right now."""
+    from autopilot.gcs.transport import LinkEndpoint
+    from drivers.transport import parse_url
+
+    out: list[str] = []
+    devices = [(k, u, parse_url(u).path) for k, u in (
+        ("gnss.bow.url", cfg.gnss.bow.url), ("gnss.stern.url", cfg.gnss.stern.url),
+        ("actuators.url", cfg.actuators.url), ("target.url", cfg.target.url))
+        if u and parse_url(u).scheme == "serial"]
+    devices += [("gcs.endpoints", t, LinkEndpoint.parse(t).device) for t in cfg.gcs.endpoints
+                if LinkEndpoint.parse(t).kind == "serial"]
+    for key, text, path in devices:
+        if not os.path.exists(path):
+            out.append(f"{key}: {text!r}: device {path!r} is absent now (the link retries "
+                       "until it is plugged in)")
+    return out
 
 
 def _one_line(exc: ValueError, text: str) -> str:
@@ -487,4 +663,6 @@ def load_config(path: str | Path) -> Config:
         raise ConfigError([f"{p}: not UTF-8 text (byte {exc.start}: {exc.reason})"]) from None
     except OSError as exc:
         raise ConfigError([f"{p}: cannot read ({exc.strerror})"]) from None
+    if not re.sub(r"#[^\n]*", "", text).strip():
+        raise ConfigError([f"{p}: no settings (an empty file configures no device)"])
     return parse_config(text, p.resolve())

@@ -25,6 +25,7 @@ from typing import Any
 from autopilot.config import ConfigError, load_config
 from autopilot.daemon import Daemon
 from autopilot.modes import ModeNumber
+from autopilot.params import PARAMS
 from autopilot.vehicle import StepReport
 from autopilot.vtime import ScaledTimeEventLoop, VirtualTimeEventLoop
 from drivers.transport import MemoryHub
@@ -89,12 +90,10 @@ def _target_source_lines(spec: Any) -> list[str]:
             f"velocity_sigma_mps = {float(spec.velocity_sigma_mps)!r}"]
 
 
-_PARAM_OF_OVERRIDE = {"n_p": "MPC_NP", "n_c": "MPC_NC", "q1": "MPC_Q1", "r1": "MPC_R1",
-                      "q2": "MPC_Q2", "r2": "MPC_R2", "r1_move": "MPC_R1_MOVE",
-                      "r2_move": "MPC_R2_MOVE", "r1_travel": "MPC_R1_TRAV",
-                      "r2_travel": "MPC_R2_TRAV", "regime_travel_weight": "MPC_REG_TRAV",
-                      "q_terminal": "MPC_QTERM",
-                      "bias_gain": "MPC_BIAS_K", "h_u": "MPC_HU", "h_psi": "MPC_HPSI"}
+_PARAM_OF_OVERRIDE = {f: s.name for s in PARAMS for f in s.fields("bompc")}
+"""BompcParams field -> the parameter that drives it (the parameter table's declaration)."""
+_PARAM_OF_GUIDANCE = {f: s.name for s in PARAMS for f in s.fields("guidance")
+                      if f != "speed_max_mps"}  # the speed limit goes in as control.speed_max_mps
 
 
 class _Operator:
@@ -226,11 +225,8 @@ async def simulate(args: argparse.Namespace, run_dir: Path) -> dict[str, Any]:
                     origin=world.plant.origin)
     # The scenario's guidance (Froude-scaled on a model hull) as the daemon's parameters.
     g = sc.guidance
-    for name, value in (("GUI_TAU_S", g.range_time_constant_s),
-                        ("GUI_VCLOSE", g.closing_speed_max_mps),
-                        ("GUI_VTURN", g.turn_speed_mps),
-                        ("GUI_ASTERN_K", g.astern_gain)):
-        ok, why = daemon.params.set(name, value)
+    for field_name, name in _PARAM_OF_GUIDANCE.items():
+        ok, why = daemon.params.set(name, getattr(g, field_name))
         if not ok:
             raise ValueError(f"scenario guidance: {why}")
     for key, value in overrides.items():
@@ -328,7 +324,10 @@ class _Progress:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of `autopilot sim`."""
-    parser.add_argument("--scenario", default="paper-square", help="built-in name or a file")
+    parser.add_argument("--scenario", default="paper-square",
+                        help="built-in name (paper-square, standard/turn-reversals) or a file")
+    parser.add_argument("--suite", default=None, metavar="NAME|DIR",
+                        help="run every scenario of a suite (standard) or folder in turn")
     parser.add_argument("--controller", choices=("bompc", "pid"), default="bompc")
     parser.add_argument("--duration", type=float, default=None, help="sim seconds")
     parser.add_argument("--seed", type=int, default=None)
@@ -348,7 +347,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     """`autopilot sim`: run, write the run folder, print a summary (or JSON)."""
     from sitl.metrics import metrics_deterministic, metrics_json
-    from sitl.scenario import ScenarioError
+    from sitl.scenario import ScenarioError, suite_scenarios
+
+    if getattr(args, "suite", None):  # each scenario in turn, run folders side by side
+        try:
+            names = suite_scenarios(args.suite)
+        except ScenarioError as exc:
+            print(f"autopilot sim: {exc}", file=sys.stderr)
+            return 2
+        base = Path(args.out) if args.out else Path("runs") / time.strftime(
+            "%Y%m%d-%H%M%S-suite", time.gmtime())
+        worst = 0
+        for name in names:
+            one = argparse.Namespace(**{**vars(args), "suite": None, "scenario": name,
+                                        "out": str(base / Path(name).stem)})
+            worst = max(worst, main(one))
+        return worst
 
     if args.duration is not None and not args.duration > 0:
         print("autopilot sim: --duration must be > 0", file=sys.stderr)

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from mpc.guidance import GuidanceParams, Zone, desired_heading, desired_speed, wrap_pi
+from mpc.steady import steady_propeller_speed
 from mpc.types import OwnShip, Setpoint, StepStatus, TargetTrack
 
 
@@ -103,30 +104,6 @@ def _calm_env() -> Any:
     from mpc.environment import Environment
 
     return Environment(0.0, 0.0, 0.0, 0.0)
-
-
-def steady_propeller_speed(vessel: Any, u_mps: float, env: Any = None) -> float:
-    """Propeller speed (rps) for steady straight running at ``u_mps`` (bisection on u̇ = 0)."""
-    from mpc.mmg import derivatives
-
-    env = _calm_env() if env is None else env
-    state = np.array([u_mps, 0.0, 0.0, 0.0, 0.0, 0.0])
-
-    def udot(n: float) -> float:
-        return float(derivatives(state, n, 0.0, vessel, env)[0])
-
-    lo, hi = float(vessel.n_min_rps), float(vessel.n_max_rps)
-    if udot(lo) >= 0.0:
-        return lo
-    if udot(hi) <= 0.0:
-        return hi
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        if udot(mid) > 0.0:
-            hi = mid
-        else:
-            lo = mid
-    return 0.5 * (lo + hi)
 
 
 def _simulate(vessel: Any, state: np.ndarray, n: float, delta: float, dt: float,
@@ -243,12 +220,19 @@ class AdaptivePid:
         self._delta_cmd = 0.0
         self._psi_h_prev: float | None = None
         self._los_rate = 0.0
+        self._failures = 0
         self._r_f: float | None = None
         self._u_f: float | None = None
         self._u_h_f: float | None = None
 
+    @property
+    def failures(self) -> int:
+        """Consecutive steps held (non-finite inputs or output) up to now; 0 after a good one."""
+        return self._failures
+
     def reset(self, own: OwnShip) -> None:
         """Forget the integrators and start from own ship's current actuator state."""
+        self._failures = 0
         self._i_delta = 0.0
         self._n_cmd = float(own.n_rps)
         self._delta_cmd = float(own.delta_rad)
@@ -278,6 +262,7 @@ class AdaptivePid:
         inputs = (own.x_m, own.y_m, own.psi_rad, own.u_mps, own.r_rad_s, target.x_m,
                   target.y_m, target.course_rad, target.speed_mps)
         if not all(math.isfinite(float(x)) for x in inputs):
+            self._failures += 1
             return Setpoint(self._n_cmd, self._delta_cmd, StepStatus.HELD)
         t = self.dt_s
         psi_h = float(desired_heading(self.guidance, own.x_m, own.y_m, target.x_m, target.y_m,
@@ -328,7 +313,11 @@ class AdaptivePid:
         span = float(v.n_max_rps) - float(v.n_min_rps)
         self._i_n = min(max(i_n, -span), span)
         n = min(max(n_unsat, n_lo), n_hi)
+        if not (math.isfinite(n) and math.isfinite(delta)):
+            self._failures += 1  # never to the actuators: hold the last command
+            return Setpoint(self._n_cmd, self._delta_cmd, StepStatus.HELD)
 
+        self._failures = 0
         self._delta_cmd, self._n_cmd = delta, n
         return Setpoint(
             n_rps=n, delta_rad=delta, status=StepStatus.OK, range_m=rng, d_opt_m=d_b,

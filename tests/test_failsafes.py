@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator
 from dataclasses import replace
+from typing import Any
 
 import pymap3d
 import pytest
@@ -30,6 +31,7 @@ HEALTHY = Health(now_s=100.0, fix_age_s=0.1, fix_degraded=False, heading_age_s=0
 TRIGGERS = {
     "GNSS": {"fix_age_s": 5.0, "heading_age_s": 5.0},
     "GNSS Degraded": {"fix_degraded": True},
+    "GNSS Conflict": {"fix_conflict": True},
     "Heading": {"heading_age_s": 5.0},
     "Target": {"target_age_s": 60.0},
     "Actuator": {"actuator_age_s": 5.0},
@@ -102,8 +104,9 @@ d2_m = 3.0
 class Rig:
     """VehicleCore with scripted inputs: GNSS, AIS target, board feedback, GCS heartbeat."""
 
-    def __init__(self, resume: bool = False, gcs_action: int = 1) -> None:
-        cfg = parse_config(CONFIG)
+    def __init__(self, resume: bool = False, gcs_action: int = 1,
+                 controller: str = "bompc") -> None:
+        cfg = parse_config(CONFIG + f'controller = "{controller}"\n')
         self.params = ParamStore(defaults={"TRK_D1": 7.0, "TRK_D2": 3.0,
                                            "FS_RESUME": int(resume), "FS_GCS_ACT": gcs_action})
         self.texts: list[str] = []
@@ -203,6 +206,22 @@ def test_lost_input_raises_holds_and_clears(inp: str, name: str, limit_s: float)
     assert rig.core.mode.number is ModeNumber.HOLD  # FS_RESUME = 0: stays in HOLD
 
 
+def test_gnss_timeouts_raised_at_run_time_ride_out_a_gap() -> None:
+    """FS_GNSS_TMO and FS_HDG_TMO set to 5 s in FOLLOW: a 3 s GNSS gap keeps the position
+    valid and the boat following, with no failsafe (navigation takes the new timeouts)."""
+    rig = Rig()
+    rig.engage()
+    assert rig.params.set("FS_GNSS_TMO", 5.0) == (True, "")
+    assert rig.params.set("FS_HDG_TMO", 5.0) == (True, "")
+    rig.run(2.0)
+    rig.inputs["gnss"] = False
+    rig.run(3.0)
+    report = rig.core.last_report
+    assert report is not None and report.own is not None
+    assert rig.core.mode.number is ModeNumber.FOLLOW and not report.failsafes
+    assert report.command.setpoint is not None
+
+
 def test_resume_follow_when_configured() -> None:
     """With FS_RESUME = 1, FOLLOW comes back once the failsafe that stopped it clears."""
     rig = Rig(resume=True)
@@ -233,6 +252,17 @@ def test_controller_fault_holds() -> None:
     rig.core.controller.params = replace(rig.core.controller.params,  # type: ignore[attr-defined]
                                          solver="no-such-solver")
     rig.core._params_dirty = False
+    rig.run(5.0)
+    assert "Controller Failsafe" in rig.texts
+    assert rig.core.mode.number is ModeNumber.HOLD
+
+
+def test_pid_baseline_trips_the_controller_failsafe() -> None:
+    """The PID baseline's held steps (a non-finite output) raise the Controller failsafe too."""
+    rig = Rig(controller="pid")
+    rig.engage()
+    pid: Any = rig.core.controller
+    pid.design = replace(pid.design, kp_heading=math.nan)
     rig.run(5.0)
     assert "Controller Failsafe" in rig.texts
     assert rig.core.mode.number is ModeNumber.HOLD

@@ -32,10 +32,10 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import structlog
-from pymavlink.dialects.v20 import development as mavlink
 
-from autopilot import gcs_streams as streams
-from autopilot.gcs_commands import (
+from autopilot.gcs import dialect as mavlink
+from autopilot.gcs import streams
+from autopilot.gcs.commands import (
     MISSION_IDS,
     MISSION_WRITES,
     Command,
@@ -45,18 +45,21 @@ from autopilot.gcs_commands import (
     mission_ack,
     mission_reply,
 )
-from autopilot.gcs_params import ParamProtocol
-from autopilot.gcs_streams import VersionInfo
-from autopilot.gcs_transport import (
+from autopilot.gcs.params import ParamProtocol
+from autopilot.gcs.signing import Signing, SigningKeyError
+from autopilot.gcs.streams import VersionInfo
+from autopilot.gcs.tlog import TlogWriter
+from autopilot.gcs.transport import (
     Channel,
     ChannelHost,
     Endpoint,
     EndpointError,
     LinkEndpoint,
     Message,
+    TokenBucket,
     make_endpoint,
 )
-from autopilot.gcs_vehicle import (
+from autopilot.gcs.vehicle import (
     MODE_FOLLOW,
     MODE_HOLD,
     MODE_MANUAL,
@@ -68,8 +71,6 @@ from autopilot.gcs_vehicle import (
     Vehicle,
 )
 from autopilot.params import ParamStore
-from autopilot.signing import Signing, SigningKeyError
-from autopilot.tlog import TlogWriter
 
 __all__ = [
     "MODE_FOLLOW", "MODE_HOLD", "MODE_MANUAL", "EndpointError", "FollowFilter", "GcsLink",
@@ -83,12 +84,19 @@ STATUSTEXT_LEN = 50
 STATUSTEXT_MAX = 50 * 10 - 1
 """Longer announcements are cut, so at most ten chunks (the last one NUL-terminated)."""
 STATUSTEXT_DEDUP_S = 2.0
-"""The same text within this window is sent once (vehicle and link may both announce it)."""
+"""The same text within this window is sent once (a caller polling a refused request)."""
 TARGET_FORGET_S = 10.0
 SIGNING_PERSIST_S = 30.0
 HOUSEKEEPING_S = 1.0
 STREAM_TICK_MAX_S = 0.05
 LOG_EVERY_S = 5.0
+STATUSTEXT_KIND_RATE_HZ, STATUSTEXT_KIND_BURST = 0.5, 3.0
+"""STATUSTEXTs of one kind (the text after its last ':', else the whole text) sent a second
+and in a burst; CRITICAL and above always go. The next one sent says how many were held."""
+PARAM_LIST_UNTRUSTED_S = 10.0
+"""An untrusted peer's PARAM_REQUEST_LIST is served at most this often per channel..."""
+PARAM_LIST_UNTRUSTED_ALL_S = 1.0
+"""...and at most this often over all untrusted peers (each costs a reply per parameter)."""
 MANUAL_AXIS_INVALID = 32767
 """MANUAL_CONTROL's INT16_MAX: "this axis is invalid" (not used by the sender)."""
 
@@ -238,6 +246,9 @@ class GcsLink:
         """(lat, lon, alt) set at the first position fix and again at each arming."""
         self._statustext_id = 0
         self._recent_texts: dict[str, float] = {}
+        self._text_kinds: dict[str, tuple[TokenBucket, list[int]]] = {}
+        self._param_list_s: dict[int, float] = {}
+        self._param_list_any_s = -math.inf
         self._last_log: dict[str, float] = {}
         self._last_persist_s = -math.inf
         self._opened = False
@@ -248,8 +259,7 @@ class GcsLink:
         self.commands = CommandHandler(self)
         self._handlers: dict[int, Callable[[Channel, Message], None]] = {
             mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._on_heartbeat,
-            mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
-                lambda ch, m: self.param_protocol.handle_request_list(ch.send, m),
+            mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: self._on_param_request_list,
             mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
                 lambda ch, m: self.param_protocol.handle_request_read(ch.send, m),
             mavlink.MAVLINK_MSG_ID_PARAM_SET: self._on_param_set,
@@ -276,7 +286,8 @@ class GcsLink:
         self._opened = True
         self._boot_s = self._now()
         if self._tlog_path is not None:
-            self.tlog = TlogWriter(self._tlog_path, self._wall_clock)
+            self.tlog = TlogWriter(self._tlog_path, self._wall_clock,
+                                   on_problem=self._on_tlog_problem)
         host = ChannelHost(self._make_channel, self._drop_channel, self._now)
         try:
             for spec in self.specs:
@@ -351,9 +362,10 @@ class GcsLink:
             self.channels.remove(ch)
 
     def broadcast(self, msg: Message) -> None:
-        """Send a message on every channel."""
+        """Send a message on every channel; the telemetry log records it once."""
+        logged = False
         for ch in list(self.channels):
-            ch.send(msg)
+            logged = ch.send(msg, log=not logged) or logged
 
     # --- announcements ---------------------------------------------------------------
 
@@ -366,6 +378,18 @@ class GcsLink:
         self._recent_texts = {t: s for t, s in self._recent_texts.items()
                               if now - s < STATUSTEXT_DEDUP_S}
         self._recent_texts[text] = now
+        if severity > mavlink.MAV_SEVERITY_CRITICAL:
+            kind = text.rsplit(":", 1)[-1].strip()
+            if len(self._text_kinds) > 256:
+                self._text_kinds.clear()
+            bucket, held = self._text_kinds.setdefault(
+                kind, (TokenBucket(STATUSTEXT_KIND_RATE_HZ, STATUSTEXT_KIND_BURST), [0]))
+            if not bucket.take(now):
+                held[0] += 1
+                self.stats["statustext_held"] += 1
+                return
+            if held[0]:
+                text, held[0] = f"{text} (+{held[0]} like it)", 0
         log.info("statustext", severity=severity, text=text)
         for m in self.statustext_messages(severity, text):
             self.broadcast(m)
@@ -384,6 +408,12 @@ class GcsLink:
         return [mavlink.MAVLink_statustext_message(severity=severity, text=c,
                                                    id=self._statustext_id, chunk_seq=i)
                 for i, c in enumerate(chunks)]
+
+    def _on_tlog_problem(self, problem: str) -> None:
+        """The telemetry log failed: say so once, after the send in progress (logging only)."""
+        log.error("logging_degraded", problem=problem)
+        asyncio.get_running_loop().call_soon(
+            self.send_statustext, mavlink.MAV_SEVERITY_WARNING, f"Logging degraded: {problem}")
 
     def _log_limited(self, key: str, event: str, **kw: object) -> None:
         now = self._now()
@@ -414,6 +444,8 @@ class GcsLink:
         if not ok:
             self._refuse_unauthenticated(ch, msg, reason)
             return
+        if self.signing.enabled and not ch.trusted and getattr(msg, "_signed", False):
+            ch.trust()
         try:
             handler(ch, msg)
         except Exception:
@@ -443,6 +475,20 @@ class GcsLink:
         return target_system in (self.system_id, 0) and target_component in (
             self.component_id, mavlink.MAV_COMP_ID_ALL)
 
+    def _on_param_request_list(self, ch: Channel, msg: Message) -> None:
+        """The whole table (one reply per parameter): limited for a peer not yet trusted."""
+        if not ch.trusted:
+            now = self._now()
+            key = id(ch)
+            if (now - self._param_list_s.get(key, -math.inf) < PARAM_LIST_UNTRUSTED_S
+                    or now - self._param_list_any_s < PARAM_LIST_UNTRUSTED_ALL_S):
+                self.stats["param_list_limited"] += 1
+                return
+            if len(self._param_list_s) > 64:
+                self._param_list_s.clear()
+            self._param_list_s[key] = self._param_list_any_s = now
+        self.param_protocol.handle_request_list(ch.send, msg)
+
     def _on_param_set(self, ch: Channel, msg: Message) -> None:
         """PARAM_SET: applied or refused, the resulting value is broadcast (gcs_params)."""
         self.param_protocol.handle_set(msg)
@@ -461,6 +507,8 @@ class GcsLink:
                 log.info("gcs_active", sysid=sysid, previous=self.active_gcs)
             self.active_gcs = sysid
         self._gcs_seen[sysid] = now
+        if sysid == self.active_gcs:
+            ch.trust()  # signed (if signing is on) and the station in control: served first
         self.vehicle.on_gcs_heartbeat(sysid, now)
 
     def _take_control(self, sysid: int) -> None:
@@ -499,6 +547,7 @@ class GcsLink:
             ch.send(m)
         if outcome.takes_control and outcome.result == mavlink.MAV_RESULT_ACCEPTED:
             self._take_control(sender)
+            ch.trust()
         self._emit_state_if_changed()
 
     def _on_manual_control(self, ch: Channel, msg: Message) -> None:
@@ -561,6 +610,8 @@ class GcsLink:
         """The message(s) MAV_CMD_REQUEST_MESSAGE asks for, or None if not served."""
         if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return [streams.autopilot_version(self.version)]
+        if msg_id == mavlink.MAVLINK_MSG_ID_PROTOCOL_VERSION:
+            return [streams.protocol_version()]
         if msg_id == mavlink.MAVLINK_MSG_ID_AVAILABLE_MODES:
             index = int(params[0]) if params and math.isfinite(params[0]) else 0
             return streams.available_modes(self.vehicle.modes(), index) or None
@@ -568,10 +619,7 @@ class GcsLink:
             return [mavlink.MAVLink_available_modes_monitor_message(seq=0)]
         if msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
             self._update_home()
-            if self.home is None:
-                return None
-            since_boot_us = int(max(0.0, self._now() - self._boot_s) * 1e6)
-            return [streams.home_position(*self.home, since_boot_us)]
+            return self.home_messages() or None
         stream = streams.STREAM_BY_ID.get(msg_id)
         if stream is None:
             return None
@@ -584,7 +632,7 @@ class GcsLink:
         stream = streams.STREAM_BY_ID.get(msg_id)
         if stream is None:
             return False, f"message {msg_id} is not streamed"
-        if stream.param is None:
+        if stream.msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
             return False, "HEARTBEAT is fixed at 1 Hz"
         hz = streams.interval_to_hz(interval_us)
         for ch in self.channels if all_channels else [channel]:
@@ -605,15 +653,27 @@ class GcsLink:
     # --- periodic work ---------------------------------------------------------------
 
     def _snapshot(self) -> streams.Snapshot:
-        return streams.snapshot(self.vehicle, self._now(), self._boot_s)
+        return streams.snapshot(self.vehicle, self._now(), self._boot_s, self.home)
+
+    def home_messages(self) -> list[Message]:
+        """HOME_POSITION for the current home ([] while it is not set)."""
+        return streams.home_position_stream(self._snapshot())
 
     def _update_home(self, armed_now: bool = False) -> None:
-        """Set home at the first valid position and at every arming (ArduPilot's rule)."""
+        """Set home at the first valid position and at every arming (ArduPilot's rule).
+
+        A new home is announced to every ground station at once.
+        """
         if self.home is not None and not armed_now:
             return
         t = self.vehicle.telemetry()
         if math.isfinite(t.lat_deg) and math.isfinite(t.lon_deg):
-            self.home = (t.lat_deg, t.lon_deg, t.alt_m if math.isfinite(t.alt_m) else 0.0)
+            home = (t.lat_deg, t.lon_deg, t.alt_m if math.isfinite(t.alt_m) else 0.0)
+            changed = home != self.home
+            self.home = home
+            if changed and self.channels:
+                for m in self.home_messages():
+                    self.broadcast(m)
 
     def _emit_state_if_changed(self) -> None:
         """Send HEARTBEAT and CURRENT_MODE at once when armed state or mode changed."""
@@ -655,6 +715,7 @@ class GcsLink:
             return
         snap = self._snapshot()
         built: dict[int, list[Message]] = {}
+        logged: set[int] = set()  # id() of the built messages already in the telemetry log
         for ch, ds in due:
             for stream in ds:
                 if stream.msg_id not in built:
@@ -665,7 +726,8 @@ class GcsLink:
                         self._log_limited(f"build:{stream.msg_id}", "gcs_build_failed",
                                           msg_id=stream.msg_id, exc_info=True)
                 for m in built[stream.msg_id]:
-                    ch.send_telemetry(m)
+                    if ch.send_telemetry(m, log=id(m) not in logged):
+                        logged.add(id(m))
 
     async def _housekeeping_loop(self) -> None:
         """Forget silent UDP peers; persist the signing timestamp every 30 s."""
