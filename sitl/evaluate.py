@@ -87,23 +87,20 @@ def run_scenario(
 
 def _simulate(sc: Scenario, name: str, ctrl: Controller, v_ctrl: Any, v_plant: Any, env: Any,
               wall0: float) -> RunResult:
-    """The closed loop itself (see the module docstring), one plant step at a time."""
+    """The closed loop itself (see the module docstring): at each plant step the target's due
+    reports reach the tracker, the controller steps at its period, the row is recorded and the
+    plant (actuators, then the MMG model) advances."""
     loop = _Loop(sc, ctrl, v_plant, env)
     for k in range(loop.n_steps + 1):
-        t = k * sc.dt_s
-        loop.target.advance(t)
+        t = k * loop.dt
+        loop.feed_target(t)
         if k % loop.per_ctrl == 0 and k < loop.n_steps:
             loop.control(k, t)
         loop.record(k, t)
         if k == loop.n_steps:
             break
-        loop.step(k)
-    geometry(loop.cols, sc)
-    wall = time.perf_counter() - wall0
-    steps = loop.step_ms[:loop.k_ctrl]
-    metrics = compute_metrics(loop.cols, sc.zone, step_ms=steps, wall_s=wall,
-                              held_steps=loop.held)
-    return RunResult(sc, name, sc.seed, loop.cols, metrics, steps, loop.held, loop.notes)
+        loop.advance(k)
+    return loop.result(sc, name, wall0)
 
 
 def simulated_faults(sc: Scenario) -> tuple[FaultSpec, ...]:
@@ -226,12 +223,14 @@ class _Loop:
         rng_gnss, _, _, rng_target = (np.random.Generator(np.random.PCG64(s))
                                       for s in np.random.SeedSequence(sc.seed).spawn(4))
         self.rng_gnss = rng_gnss
-        self.n_steps = round(sc.duration_s / sc.dt_s)
-        self.per_ctrl = round(sc.control_period_s / sc.dt_s)
+        self.dt = sc.dt_s
+        self.n_steps = round(sc.duration_s / self.dt)
+        self.per_ctrl = round(sc.control_period_s / self.dt)
+        self.gnss_period = 1.0 / sc.gnss.rate_hz
         self.trajectory = TargetTrajectory(sc.target, sc.duration_s + TRAJECTORY_MARGIN_S)
-        self.plant = Plant(v_plant, env, state0=(0.0,) * 6)
+        # Start: placed relative to the target (angle off its stern, + to its port side).
         state0, n0 = start_state(sc, v_plant, self.trajectory)
-        self.plant.state, self.plant.n_rps = state0, n0
+        self.plant = Plant(v_plant, env, state0=state0, n_rps=n0, delta_rad=0.0)
         self.target = _TargetLink(sc, self.trajectory, self.plant, rng_target)
         self.cols = {k: np.full(self.n_steps + 1, np.nan) for k in SERIES_KEYS}
         self.step_ms = np.empty(self.n_steps // self.per_ctrl + 1)
@@ -244,16 +243,19 @@ class _Loop:
         self.est = (math.nan, math.nan, math.nan, math.nan)
         self.notes: list[str] = []
 
+    def feed_target(self, t: float) -> None:
+        """The target's reports due by now go into the tracker."""
+        self.target.advance(t)
+
     def own_ship(self, k: int, t: float) -> OwnShip:
-        """GNSS-like own-ship data from the latest epoch at or before t."""
+        """GNSS-like own-ship data from the latest epoch at or before t, with its noise."""
         gn = self.sc.gnss
-        period = 1.0 / gn.rate_hz
-        t_epoch = math.floor(t / period + 1e-9) * period
-        j = min(k, round(t_epoch / self.sc.dt_s))
+        t_epoch = math.floor(t / self.gnss_period + 1e-9) * self.gnss_period
+        j = min(k, round(t_epoch / self.dt))
         c = self.cols
         u, v, r, x, y, psi = ((c["u_mps"][j], c["v_mps"][j], c["r_rad_s"][j], c["x_m"][j],
                                c["y_m"][j], c["psi_rad"][j]) if j < k
-                              else tuple(float(s) for s in self.plant.state))
+                              else tuple(self.plant.state.tolist()))
         e = self.rng_gnss.standard_normal(6)
         return OwnShip(
             t_s=t, x_m=x + gn.position_sigma_m * e[0], y_m=y + gn.position_sigma_m * e[1],
@@ -290,43 +292,55 @@ class _Loop:
         self.est = (track.x_m, track.y_m, track.course_rad, track.speed_mps)
 
     def record(self, k: int, t: float) -> None:
-        """Row k of the series."""
-        tgt = self.trajectory.state(t)
-        _record(self.cols, k, t, self.plant.state, self.plant.n_rps, self.plant.delta_rad,
-                self.cmd[0], self.cmd[1], tgt, self.est, self.sp[0], self.sp[1],
-                self.plant.shaft_power_w())
+        """This plant step's row."""
+        p = self.plant
+        _record(self.cols, k, t, p.state, p.n_rps, p.delta_rad, self.cmd[0], self.cmd[1],
+                self.est, self.sp[0], self.sp[1], p.shaft_power_w())
 
-    def step(self, k: int) -> None:
-        """Actuators towards the command, then the plant over one dt (as World's loop)."""
+    def advance(self, k: int) -> None:
+        """Actuators towards the command at their rates, then the plant over one dt (as
+        World's loop)."""
         from mpc.actuators import step_actuators
 
         p = self.plant
         p.n_rps, p.delta_rad = (float(v) for v in step_actuators(
-            self.cmd[0], self.cmd[1], p.n_rps, p.delta_rad, self.sc.dt_s, p.vessel))
-        p.step(self.sc.dt_s)
-        p.t_s = (k + 1) * self.sc.dt_s
+            self.cmd[0], self.cmd[1], p.n_rps, p.delta_rad, self.dt, p.vessel))
+        p.step(self.dt)
+        p.t_s = (k + 1) * self.dt
+
+    def result(self, sc: Scenario, name: str, wall0: float) -> RunResult:
+        """The target's truth for every row, the geometry, and the metrics."""
+        cols = self.cols
+        tgt = self.trajectory.states(np.arange(self.n_steps + 1) * self.dt)
+        for key, col in zip(("tgt_x_m", "tgt_y_m", "tgt_course_rad", "tgt_speed_mps"), tgt,
+                            strict=False):
+            cols[key][:] = col
+        add_geometry(cols, sc)
+        wall = time.perf_counter() - wall0
+        steps = self.step_ms[:self.k_ctrl]
+        metrics = compute_metrics(cols, sc.zone, step_ms=steps, wall_s=wall,
+                                  held_steps=self.held)
+        return RunResult(sc, name, sc.seed, cols, metrics, steps, self.held, self.notes)
 
 
 def _record(cols: dict[str, NDArray[np.float64]], k: int, t: float, state: NDArray[np.float64],
-            n: float, delta: float, cmd_n: float, cmd_delta: float, tgt: Any,
+            n: float, delta: float, cmd_n: float, cmd_delta: float,
             est: tuple[float, float, float, float], psi_h: float, u_h: float,
             power: float) -> None:
-    """Write one plant-rate row."""
+    """Write one plant-rate row (the target's truth is filled for all rows at the end)."""
     cols["t_s"][k] = t
     for key, value in zip(("u_mps", "v_mps", "r_rad_s", "x_m", "y_m", "psi_rad"), state,
                           strict=True):
         cols[key][k] = value
     cols["n_rps"][k], cols["delta_rad"][k] = n, delta
     cols["n_cmd_rps"][k], cols["delta_cmd_rad"][k] = cmd_n, cmd_delta
-    cols["tgt_x_m"][k], cols["tgt_y_m"][k] = tgt.x_m, tgt.y_m
-    cols["tgt_course_rad"][k], cols["tgt_speed_mps"][k] = tgt.course_rad, tgt.speed_mps
     (cols["est_x_m"][k], cols["est_y_m"][k], cols["est_course_rad"][k],
      cols["est_speed_mps"][k]) = est
     cols["psi_h_rad"][k], cols["u_h_mps"][k] = psi_h, u_h
     cols["shaft_power_w"][k] = power
 
 
-def geometry(cols: dict[str, NDArray[np.float64]], sc: Scenario) -> None:
+def add_geometry(cols: dict[str, NDArray[np.float64]], sc: Scenario) -> None:
     """Truth range, stern angle, d_opt and in-zone flag, vectorised over the run."""
     dx = cols["tgt_x_m"] - cols["x_m"]
     dy = cols["tgt_y_m"] - cols["y_m"]

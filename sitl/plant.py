@@ -10,7 +10,7 @@ those actual values held over the step.
 Devices sample the plant between steps: `state_at(t)` carries the last step's state to
 ``t`` along its velocity and yaw rate (|t − t_step| ≤ one step), and `antenna(xy, t)` gives
 an antenna's NED position and velocity (lever arm rotated by ψ, plus ω × arm) and its
-latitude/longitude (pymap3d).
+latitude/longitude (drivers.geodesy: pymap3d's formulas on floats).
 """
 
 from __future__ import annotations
@@ -19,17 +19,17 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import pymap3d
 from numpy.typing import NDArray
 
+from drivers.geodesy import TangentPlane
 from mpc.environment import CALM, Environment
 from mpc.integrate import IntegrationStepError, rk4_step
+from mpc.mmg import propeller_thrust_torque
 from mpc.vessel import Vessel, VesselFileError, load_vessel
 from sitl.scenario import Scenario, ScenarioError, perturb_vessel, resolve_vessel_path
 from sitl.target import TargetTrajectory
 
-__all__ = ["DEFAULT_ORIGIN", "AntennaTruth", "Plant", "scenario_environment",
-           "scenario_vessels", "shaft_power_w", "start_state"]
+__all__ = ["DEFAULT_ORIGIN", "AntennaTruth", "Plant", "start_state"]
 
 DEFAULT_ORIGIN = (50.78, -1.30, 0.0)
 """Tangent-plane origin (lat°, lon°, alt m) when the caller gives none: the Solent."""
@@ -47,40 +47,6 @@ class AntennaTruth:
     lat_deg: float
     lon_deg: float
     alt_m: float
-
-
-def scenario_vessels(scenario: Scenario) -> tuple[Vessel, Vessel]:
-    """The controller's vessel and the plant's (perturbed) vessel."""
-    out = []
-    for key, name in (("controller", scenario.vessel.controller),
-                      ("plant", scenario.vessel.plant)):
-        try:
-            out.append(load_vessel(resolve_vessel_path(scenario.source, name)))
-        except VesselFileError as exc:
-            raise ScenarioError(f"scenario {scenario.source}: [vessel] {key}: {exc}") from None
-    return out[0], perturb_vessel(out[1], scenario.vessel.plant_perturb)
-
-
-def scenario_environment(scenario: Scenario) -> Environment:
-    """The scenario's wind and current."""
-    e = scenario.environment
-    return Environment(e.wind_speed_mps, e.wind_from_rad, e.current_speed_mps, e.current_to_rad)
-
-
-def shaft_power_w(vessel: Vessel, env: Environment, state: NDArray[np.float64],
-                  n: float) -> float:
-    """Shaft power 2π n Q (all propellers) if K_Q is known, else thrust × speed through water."""
-    from mpc.mmg import propeller_thrust_torque
-
-    u, v, r, psi = float(state[0]), float(state[1]), float(state[2]), float(state[5])
-    if env.current_speed_mps != 0.0:  # the propeller works on the velocity through the water
-        cn, ce = env.current_ne_mps()
-        u -= cn * math.cos(psi) + ce * math.sin(psi)
-        v -= -cn * math.sin(psi) + ce * math.cos(psi)
-    thrust, torque = propeller_thrust_torque(u, v, r, n, vessel)
-    if torque is not None:
-        return 2.0 * math.pi * n * float(torque)
-    return float(thrust) * max(u, 0.0)
 
 
 def start_state(scenario: Scenario, vessel: Vessel,
@@ -105,6 +71,37 @@ def start_state(scenario: Scenario, vessel: Vessel,
     return np.array([u0, 0.0, 0.0, x0, y0, psi0]), float(n0)
 
 
+def scenario_vessels(scenario: Scenario) -> tuple[Vessel, Vessel]:
+    """The controller's vessel and the plant's (perturbed) vessel."""
+    out = []
+    for key, name in (("controller", scenario.vessel.controller),
+                      ("plant", scenario.vessel.plant)):
+        try:
+            out.append(load_vessel(resolve_vessel_path(scenario.source, name)))
+        except VesselFileError as exc:
+            raise ScenarioError(f"scenario {scenario.source}: [vessel] {key}: {exc}") from None
+    return out[0], perturb_vessel(out[1], scenario.vessel.plant_perturb)
+
+
+def scenario_environment(scenario: Scenario) -> Environment:
+    """The scenario's wind and current."""
+    e = scenario.environment
+    return Environment(e.wind_speed_mps, e.wind_from_rad, e.current_speed_mps, e.current_to_rad)
+
+
+def shaft_power_w(vessel: Vessel, env: Environment, state: NDArray[np.float64], n: float) -> float:
+    """Shaft power 2π n Q (all propellers) if K_Q is known, else thrust × speed through water."""
+    u, v, r, psi = float(state[0]), float(state[1]), float(state[2]), float(state[5])
+    if env.current_speed_mps != 0.0:  # the propeller works on the velocity through the water
+        cn, ce = env.current_ne_mps()
+        u -= cn * math.cos(psi) + ce * math.sin(psi)
+        v -= -cn * math.sin(psi) + ce * math.cos(psi)
+    thrust, torque = propeller_thrust_torque(u, v, r, n, vessel)
+    if torque is not None:
+        return 2.0 * math.pi * n * float(torque)
+    return float(thrust) * max(u, 0.0)
+
+
 class Plant:
     """Own ship's truth: MMG state, actual actuators, environment, geodetic origin."""
 
@@ -124,6 +121,7 @@ class Plant:
         self.delta_rad = float(delta_rad)
         """Actual rudder angle (rad, + starboard): the board emulator sets it."""
         self.origin = (float(origin[0]), float(origin[1]), float(origin[2]))
+        self._plane = TangentPlane(*self.origin)
         self.t_s = float(t0_s)
         """Simulation time of ``state``."""
 
@@ -143,7 +141,7 @@ class Plant:
         """Advance ``dt_s`` with the actual n and δ held (RK4 on the MMG model)."""
         new = np.asarray(rk4_step(self.state, self.n_rps, self.delta_rad, dt_s, self.vessel,
                                   self.env), dtype=float)
-        if not np.all(np.isfinite(new)):
+        if not all(map(math.isfinite, new.tolist())):
             raise IntegrationStepError(
                 f"plant state diverged at t = {self.t_s + dt_s:g} s (vessel "
                 f"{self.vessel.name!r}, dt_s = {dt_s:g} s)")
@@ -151,14 +149,14 @@ class Plant:
         self.t_s += dt_s
 
     def shaft_power_w(self) -> float:
-        """Shaft power now (`shaft_power_w`, for the energy metric)."""
+        """Shaft power now (the evaluator's definition, for the energy metric)."""
         return shaft_power_w(self.vessel, self.env, self.state, self.n_rps)
 
     # ---- sampling ----------------------------------------------------------------------
 
     def state_at(self, t_s: float) -> tuple[float, float, float, float, float, float]:
         """(u, v, r, x, y, ψ) carried from the last step to ``t_s`` along velocity and r."""
-        u, v, r, x, y, psi = (float(s) for s in self.state)
+        u, v, r, x, y, psi = self.state.tolist()
         dt = t_s - self.t_s
         if dt != 0.0:
             c, s = math.cos(psi), math.sin(psi)
@@ -191,13 +189,11 @@ class Plant:
 
     def to_geodetic(self, x_m: float, y_m: float, down_m: float = 0.0) -> tuple[float, ...]:
         """(lat°, lon°, alt m) of a NED point on this plant's tangent plane."""
-        lat, lon, alt = pymap3d.ned2geodetic(x_m, y_m, down_m, *self.origin)
-        return float(lat), float(lon), float(alt)
+        return self._plane.to_geodetic(float(x_m), float(y_m), float(down_m))
 
     def from_geodetic(self, lat_deg: float, lon_deg: float,
                       alt_m: float | None = None) -> tuple[float, float, float]:
         """NED (x, y, down) of a geodetic point on this plant's tangent plane."""
         alt = self.origin[2] if alt_m is None else alt_m
-        n, e, d = pymap3d.geodetic2ned(lat_deg, lon_deg, alt, *self.origin)
-        return float(n), float(e), float(d)
+        return self._plane.to_ned(float(lat_deg), float(lon_deg), float(alt))
 
