@@ -9,7 +9,7 @@ import pytest
 from sitl import run_cli
 from sitl.evaluate import run_scenario
 from sitl.scenario import load_scenario
-from tests.conftest import REPO
+from tests.helpers.paths import REPO
 
 SQUARE = (REPO / "sitl" / "scenarios" / "paper-square.toml").read_text()
 
