@@ -57,7 +57,6 @@ __all__ = [
 
 N_X = 5
 """State size: x, y, v_n, v_e, ω."""
-MODELS = ("cv", "ct")
 PREDICT_STEP_S = 1.0
 """Longest step of one EKF prediction."""
 IEKF_ITERATIONS = 3
@@ -65,23 +64,56 @@ IEKF_ITERATIONS = 3
 
 
 @dataclass(frozen=True, slots=True)
+class MotionModel:
+    """One model of the IMM: its process noise, its mode's mean sojourn time, its start μ."""
+
+    name: str
+    turn: bool
+    """False: constant velocity (ω held at 0); True: coordinated turn (ω a random walk)."""
+    accel_std_mps2: float
+    """√(power spectral density) of the white acceleration noise, m/s²/√Hz."""
+    turn_accel_std_rad_s2: float = 0.0
+    """CT: √PSD of the white noise on dω/dt, rad/s²/√Hz."""
+    turn_rate_rad_s: float | None = None
+    """CT with a known turn rate (BLK Sec. 11.7.1): ω is this value, not estimated."""
+    sojourn_s: float = 30.0
+    """Mean time the target stays in this mode (the transition matrix's diagonal)."""
+    mu0: float = 0.5
+    """Probability of this model when a track starts (normalised over the models)."""
+
+
+SHIP_TURN_RATES_RAD_S = (math.radians(1.5), math.radians(3.0))
+"""The turn-rate grid of the known-rate CT models (each to port and to starboard): a ship
+under way turns at 1-3°/s (the built-in scenarios' 2°/s and 3°/s turns, a full-scale
+rate-of-turn indicator's working range); between grid points the IMM's mixture
+interpolates, so each model's own acceleration noise stays small (0.03 m/s²/√Hz)."""
+
+
+def ship_models() -> tuple[MotionModel, ...]:
+    """The default IMM: CV; CT at each rate of `SHIP_TURN_RATES_RAD_S` to port and to
+    starboard; and a CT with ω estimated, for turns off the grid (a model-scale ship's
+    10°/s, a turn's onset). Sojourn times are the modes' mean durations: a ship holds its
+    course for minutes between alterations (CV: 300 s; a 2.5 s radar sweep keeps the mode
+    with p = exp(−2.5/300) = 0.992); a turn of 30-45 s moves its weight between the grid's
+    rates as it starts, holds and ends, so each known-rate CT is held ~15 s (p = 0.85 per
+    sweep); the estimated-ω CT is a transient of ~10 s."""
+    turns: list[MotionModel] = []
+    for w in SHIP_TURN_RATES_RAD_S:
+        for sign, side in ((1.0, "stbd"), (-1.0, "port")):
+            turns.append(MotionModel(f"ct{math.degrees(w):g}{side}", True, 0.03,
+                                     turn_rate_rad_s=sign * w, sojourn_s=15.0, mu0=0.1))
+    return (MotionModel("cv", False, 0.02, sojourn_s=300.0, mu0=0.5), *turns,
+            MotionModel("ct", True, 0.15, math.radians(2.0), sojourn_s=10.0, mu0=0.1))
+
+
+DEFAULT_MODELS = ship_models()
+
+
+@dataclass(frozen=True, slots=True)
 class TrackerParams:
     """Process noise, mode switching, gate and start-up of the IMM tracker."""
 
-    cv_accel_std_mps2: float = 0.02
-    """CV: √(power spectral density) of the white acceleration noise, m/s²/√Hz (a steady
-    course and speed: the velocity wanders by this × √t)."""
-    ct_accel_std_mps2: float = 0.15
-    """CT: √PSD of the white acceleration noise, m/s²/√Hz (speed changes, turn onsets)."""
-    ct_turn_accel_std_rad_s2: float = math.radians(2.0)
-    """CT: √PSD of the white noise on dω/dt, rad/s²/√Hz: a turn may start, stop or reverse
-    (±3°/s within a few seconds)."""
-    cv_sojourn_s: float = 60.0
-    """Mean time the target stays in straight motion before turning."""
-    ct_sojourn_s: float = 10.0
-    """Mean time the target stays in a turn before straightening (or reversing)."""
-    mu0_ct: float = 0.2
-    """Probability of the turn model when a track starts."""
+    models: tuple[MotionModel, ...] = DEFAULT_MODELS
     turn_rate_max_rad_s: float = math.radians(10.0)
     """A turn rate beyond this is not a ship: ω is clipped there in the output."""
     gate_probability: float = 0.9999
@@ -194,8 +226,8 @@ class TrackEstimate:
     x: NDArray[np.float64]
     """[x, y, v_n, v_e, ω]."""
     cov: NDArray[np.float64]
-    mode_probabilities: tuple[float, float]
-    """(CV, CT)."""
+    mode_probabilities: tuple[float, ...]
+    """Each model's probability (in `TrackerParams.models` order)."""
     age_s: float
     """Seconds since the last measurement taken."""
     coasting: bool
@@ -231,7 +263,9 @@ class ImmTracker:
         self.params = params or TrackerParams()
         self._gate = self.params.gate_nis
         self._models: list[_Model] | None = None
-        self._mu = np.array([1.0 - self.params.mu0_ct, self.params.mu0_ct])
+        self._specs = self.params.models
+        self._n = len(self._specs)
+        self._mu = self._mu0()
         self._t = -math.inf
         self._pending: Measurement | None = None
         self._refused: Measurement | None = None
@@ -257,17 +291,34 @@ class ImmTracker:
         return float(np.median(iv)) if iv else math.inf
 
     @property
-    def mode_probabilities(self) -> tuple[float, float]:
-        """(CV, CT) after the last update."""
-        return float(self._mu[0]), float(self._mu[1])
+    def mode_probabilities(self) -> tuple[float, ...]:
+        """Each model's probability after the last update (in `TrackerParams.models` order)."""
+        return tuple(float(m) for m in self._mu)
+
+    def _mu0(self) -> NDArray[np.float64]:
+        mu = np.array([m.mu0 for m in self._specs], dtype=float)
+        return mu / mu.sum()
 
     # ---- models --------------------------------------------------------------------------
 
+    @property
+    def _accel_max(self) -> float:
+        """The largest acceleration noise of the models (what a manoeuvre may do)."""
+        return max(m.accel_std_mps2 for m in self._specs)
+
     def _transition(self, dt: float) -> NDArray[np.float64]:
-        """Mode transition matrix Π_ij = P(model j at t + dt | model i at t)."""
-        p = self.params
-        stay = [math.exp(-dt / p.cv_sojourn_s), math.exp(-dt / p.ct_sojourn_s)]
-        return np.array([[stay[0], 1.0 - stay[0]], [1.0 - stay[1], stay[1]]])
+        """Mode transition matrix Π_ij = P(model j at t + dt | model i at t): model i is kept
+        with probability exp(−dt / sojourn_i) (BLK Sec. 11.6.7: Π_ii = 1 − T/τ_i for
+        T ≪ τ_i), and left for each other model alike."""
+        n = self._n
+        if n == 1:
+            return np.ones((1, 1))
+        pi = np.empty((n, n))
+        for i, spec in enumerate(self._specs):
+            stay = math.exp(-dt / spec.sojourn_s)
+            pi[i, :] = (1.0 - stay) / max(n - 1, 1)
+            pi[i, i] = stay
+        return pi
 
     def _predict_model(self, j: int, m: _Model, dt: float) -> _Model:
         """One model's EKF prediction over dt, in steps of at most PREDICT_STEP_S (the CT
@@ -279,18 +330,20 @@ class ImmTracker:
 
     def _predict_step(self, j: int, m: _Model, dt: float) -> _Model:
         """One model's EKF prediction over one short step."""
-        p = self.params
+        spec = self._specs[j]
         x = m.x
         vx, vy, w = float(x[2]), float(x[3]), float(x[4])
         f = np.eye(N_X)
-        if j == 0:  # CV (BLK Eq. 6.2.2-12), ω held at 0
+        if not spec.turn:  # CV (BLK Eq. 6.2.2-12), ω held at 0
             f[0, 2] = f[1, 3] = dt
             f[4, 4] = 0.0
             xn = f @ x
-            sa = p.cv_accel_std_mps2
-            q = _white_accel_q(dt, sa)
+            q = _white_accel_q(dt, spec.accel_std_mps2)
             q[4, 4] = 1e-10
         else:  # CT (BLK Eq. 11.7.2-4): velocity rotates at ω, position its integral
+            fixed = spec.turn_rate_rad_s is not None
+            if fixed:
+                w = float(spec.turn_rate_rad_s)  # type: ignore[arg-type]
             wt = w * dt
             if abs(w) > 1e-6:
                 s, c = math.sin(wt), math.cos(wt)
@@ -309,8 +362,11 @@ class ImmTracker:
             f[1, 4] = db * vx + da * vy
             f[2, 4] = dt * (-s * vx - c * vy)
             f[3, 4] = dt * (c * vx - s * vy)
-            q = _white_accel_q(dt, p.ct_accel_std_mps2)
-            q[4, 4] = p.ct_turn_accel_std_rad_s2**2 * dt
+            q = _white_accel_q(dt, spec.accel_std_mps2)
+            q[4, 4] = spec.turn_accel_std_rad_s2**2 * dt
+            if fixed:  # ω is the model's, not a state: no uncertainty flows from it
+                f[:, 4] = 0.0
+                q[4, 4] = 1e-10
         pn = f @ m.p @ f.T + q
         return _Model(xn, 0.5 * (pn + pn.T))
 
@@ -320,26 +376,27 @@ class ImmTracker:
         pi = self._transition(dt)
         c_bar = pi.T @ self._mu
         w_mix = (pi * self._mu[:, None]) / np.maximum(c_bar[None, :], 1e-300)
+        xs = np.array([m.x for m in self._models])
+        ps = np.array([m.p for m in self._models])
+        x0s = w_mix.T @ xs  # row j: model j's mixed initial state
         out = []
-        for j in range(len(MODELS)):
-            x0 = sum(w_mix[i, j] * self._models[i].x for i in range(len(MODELS)))
-            p0 = np.zeros((N_X, N_X))
-            for i in range(len(MODELS)):
-                d = self._models[i].x - x0
-                p0 += w_mix[i, j] * (self._models[i].p + np.outer(d, d))
-            out.append(self._predict_model(j, _Model(np.asarray(x0), p0), dt))
+        for j in range(self._n):
+            d = xs - x0s[j]
+            p0 = np.einsum("i,iab->ab", w_mix[:, j], ps + d[:, :, None] * d[:, None, :])
+            out.append(self._predict_model(j, _Model(x0s[j], p0), dt))
         return out, c_bar
 
     @staticmethod
     def _combine(models: list[_Model], mu: NDArray[np.float64]
                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Moment-matched mean and covariance of the model mixture."""
-        x = sum(mu[j] * models[j].x for j in range(len(models)))
-        p = np.zeros((N_X, N_X))
-        for j, m in enumerate(models):
-            d = m.x - x
-            p += mu[j] * (m.p + np.outer(d, d))
-        return np.asarray(x), p
+        """Moment-matched mean and covariance of the model mixture (incl. the spread of the
+        models' means)."""
+        xs = np.array([m.x for m in models])
+        x = mu @ xs
+        d = xs - x
+        p = np.einsum("i,iab->ab", mu, np.array([m.p for m in models])
+                      + d[:, :, None] * d[:, None, :])
+        return x, p
 
     # ---- measurement ---------------------------------------------------------------------
 
@@ -412,7 +469,7 @@ class ImmTracker:
         self._refused = None
         c.nis_sum += nis
         c.nis_n += 1
-        lik = np.empty(len(MODELS))
+        lik = np.empty(self._n)
         new = []
         for j, m in enumerate(models):
             # Likelihood on the prediction; the state by the iterated EKF (BLK Sec. 10.3.2):
@@ -474,7 +531,7 @@ class ImmTracker:
             vel = (pos - np.array(first.position())) / dt
             # Two-point velocity: the fixes' noise over dt, plus what the target's
             # acceleration may have made of it in dt.
-            vcov = (pcov + first.position_cov()) / dt**2 + np.eye(2) * p.ct_accel_std_mps2**2 * dt
+            vcov = (pcov + first.position_cov()) / dt**2 + np.eye(2) * self._accel_max**2 * dt
         self._init(meas.t_s, pos, pcov, vel, vcov)
         self._accept(meas.t_s)
         return True
@@ -486,8 +543,8 @@ class ImmTracker:
         cov = np.zeros((N_X, N_X))
         cov[:2, :2], cov[2:4, 2:4] = pcov, vcov
         cov[4, 4] = p.start_turn_std_rad_s**2
-        self._models = [_Model(x.copy(), cov.copy()), _Model(x.copy(), cov.copy())]
-        self._mu = np.array([1.0 - p.mu0_ct, p.mu0_ct])
+        self._models = [_Model(x.copy(), cov.copy()) for _ in range(self._n)]
+        self._mu = self._mu0()
         self._pending = None
         self._misses = 0
         self._t = t_s
@@ -507,7 +564,7 @@ class ImmTracker:
             dt = meas.t_s - prev.t_s
             vel = (np.array(meas.position()) - np.array(prev.position())) / dt
             vcov = ((meas.position_cov() + prev.position_cov()) / dt**2
-                    + np.eye(2) * p.ct_accel_std_mps2**2 * dt)
+                    + np.eye(2) * self._accel_max**2 * dt)
         else:
             vel = xc[2:4].copy()
             vcov = pc[2:4, 2:4] + np.eye(2) * p.restart_vel_std_mps**2
@@ -529,7 +586,7 @@ class ImmTracker:
         x, p = self._combine(models, mu)
         interval = self.report_interval_s
         coasting = math.isfinite(interval) and dt > self.params.coast_after_periods * interval
-        return TrackEstimate(t_s, x, p, (float(mu[0]), float(mu[1])), dt, coasting)
+        return TrackEstimate(t_s, x, p, tuple(float(m) for m in mu), dt, coasting)
 
     def forecast(self, t_s: float, n_steps: int, dt_s: float) -> TargetForecast | None:
         """The combined position and its covariance at t_s + j·dt_s, j = 0..n_steps."""
