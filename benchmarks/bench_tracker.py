@@ -49,6 +49,8 @@ class Score:
     """One tracker's record over the runs of one scenario."""
 
     err: dict[int, list[float]] = field(default_factory=lambda: {h: [] for h in HORIZONS_S})
+    err_clear: list[float] = field(default_factory=list)
+    """The 10 s-ahead errors of forecasts made outside the dropouts (and the sweep after)."""
     nees: list[NDArray[np.float64]] = field(default_factory=list)
     """Per seed: the NEES at each scored epoch (NaN where no track)."""
     restarts: int = 0
@@ -58,6 +60,11 @@ class Score:
 
     def rms(self, h: int) -> float:
         e = np.asarray(self.err[h])
+        return float(np.sqrt(np.mean(e**2))) if e.size else math.nan
+
+    def rms_clear(self) -> float:
+        """10 s-ahead RMS of the forecasts made outside the dropouts."""
+        e = np.asarray(self.err_clear)
         return float(np.sqrt(np.mean(e**2))) if e.size else math.nan
 
     def nees_summary(self) -> tuple[float, float, float, float]:
@@ -144,6 +151,8 @@ def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
             for h in future:
                 old.err[h].append(math.hypot(pred.x_m[h] - future[h].x_m,
                                              pred.y_m[h] - future[h].y_m))
+                if h == 10 and not in_drop:
+                    old.err_clear.append(old.err[h][-1])
             x_o, p_o = f_old._predict(max(0.0, t - f_old.last_update_s))
             d = tv - x_o[:4]
             nees_old.append(float(d @ np.linalg.solve(p_o[:4, :4], d)))
@@ -158,6 +167,8 @@ def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
                 assert fc is not None
                 imm.err[h].append(math.hypot(fc.x_m[h] - future[h].x_m,
                                              fc.y_m[h] - future[h].y_m))
+                if h == 10 and not in_drop:
+                    imm.err_clear.append(imm.err[h][-1])
             d = tv - est.x[:4]
             nees_imm.append(float(d @ np.linalg.solve(est.cov[:4, :4], d)))
             if est.coasting and not in_drop:
@@ -201,35 +212,49 @@ def _measurement(fix: object, spec: object, noise: SourceNoise, ox: float,
                        pos_std_m=noise.position_std_m, **vel)  # type: ignore[arg-type]
 
 
-def score(name: str, seeds: int, params: TrackerParams | None = None) -> tuple[Score, Score]:
-    """Both trackers over ``seeds`` runs of one scenario."""
+def score(name: str, seeds: int | Sequence[int],
+          params: TrackerParams | None = None) -> tuple[Score, Score]:
+    """Both trackers over the runs of one scenario (``seeds``: a count from 0, or a list)."""
     sc = load_scenario(name)
     old, imm = Score(), Score()
-    for seed in range(seeds):
+    for seed in (range(seeds) if isinstance(seeds, int) else seeds):
         run_one(sc, seed, old, imm, params)
     return old, imm
 
 
+def _rows(name: str, old: Score, imm: Score, n_seeds: int) -> list[str]:
+    lines = []
+    for label, s in (("old", old), ("imm", imm)):
+        mean, lo, hi, inside = s.nees_summary()
+        row = [name, label, *(f"{s.rms(h):.1f}" for h in HORIZONS_S), f"{s.rms_clear():.1f}",
+               f"{mean:.2f}", f"{lo:.2f}-{hi:.2f}", f"{inside:.2f}", str(s.restarts),
+               str(s.zero_speed_restarts), f"{s.lost_s / n_seeds:.0f}"]
+        lines.append("  ".join(f"{c:>12}" for c in row))
+    lines.append(f"{'':>12}  10 s-ahead RMS imm/old = {imm.rms(10) / old.rms(10):.2f} "
+                 f"(outside dropouts {imm.rms_clear() / old.rms_clear():.2f})")
+    return lines
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bench_tracker", description=__doc__.splitlines()[0])
-    p.add_argument("--seeds", type=int, default=10)
+    p.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1, pooled")
+    p.add_argument("--seed", type=int, action="append", default=None,
+                   help="one seed on its own row (repeatable); replaces --seeds")
     p.add_argument("--scenario", action="append", default=None)
     args = p.parse_args(argv)
     names = args.scenario or list(DEFAULT_SCENARIOS)
-    head = ("scenario", "tracker", *(f"rms{h}s_m" for h in HORIZONS_S),
+    head = ("scenario", "tracker", *(f"rms{h}s_m" for h in HORIZONS_S), "rms10s_clr",
             "nees", "band95", "in_band", "restarts", "zero_v", "lost_s")
-    print(f"{args.seeds} seeds per scenario; NEES on [x, y, v_n, v_e] (4 dof)")
-    print("  ".join(f"{h:>12}" for h in head))
-    for name in names:
-        old, imm = score(name, args.seeds)
-        for label, s in (("old", old), ("imm", imm)):
-            mean, lo, hi, inside = s.nees_summary()
-            row = [name, label, *(f"{s.rms(h):.1f}" for h in HORIZONS_S),
-                   f"{mean:.2f}", f"{lo:.2f}-{hi:.2f}", f"{inside:.2f}", str(s.restarts),
-                   str(s.zero_speed_restarts), f"{s.lost_s / args.seeds:.0f}"]
-            print("  ".join(f"{c:>12}" for c in row))
-        ratio = imm.rms(10) / old.rms(10)
-        print(f"{'':>12}  10 s-ahead RMS imm/old = {ratio:.2f}")
+    runs: list[tuple[str, list[int]]] = (
+        [(f"seed {s}", [s]) for s in args.seed] if args.seed
+        else [(f"{args.seeds} seeds pooled", list(range(args.seeds)))])
+    for label, seeds in runs:
+        print(f"{label}; NEES on [x, y, v_n, v_e] (4 dof), band for {len(seeds)} run(s); "
+              "rms10s_clr: forecasts made outside dropouts")
+        print("  ".join(f"{h:>12}" for h in head))
+        for name in names:
+            old, imm = score(name, seeds)
+            print("\n".join(_rows(name, old, imm, len(seeds))))
     return 0
 
 
