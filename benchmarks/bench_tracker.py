@@ -132,7 +132,7 @@ def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
             imm.restarts += f_imm.counts.restarts - last_restarts
             last_restarts = f_imm.counts.restarts
             est = f_imm.estimate(t)
-            if est is not None and math.hypot(est.x[2], est.x[3]) < 0.5:
+            if est is not None and est.speed_mps < 0.5:
                 imm.zero_speed_restarts += 1
         if t < SKIP_S or t + max(HORIZONS_S) > t_end + max(HORIZONS_S):
             continue

@@ -1,14 +1,21 @@
 """The target's track: an interacting-multiple-model (IMM) filter on radar, AIS or MAVLink.
 
-Two motion models share one state ``[x, y, v_n, v_e, ω]`` (NED m, m/s, course rate rad/s,
-+ clockwise): constant velocity (CV, ω held at 0) and the nearly coordinated turn (CT, ω a
-random walk; Bar-Shalom, Li & Kirubarajan, *Estimation with Applications to Tracking and
-Navigation*, 2001, Sec. 11.7.2). CT is nonlinear, so both are run as extended Kalman filters
-(CV is linear: its EKF is the Kalman filter). The IMM cycle is Blom & Bar-Shalom's (IEEE
-Trans. AC-33(8), 1988; BLK Sec. 11.6.6): mix by the mode-transition probabilities, predict
-and update each model, weigh the models by their measurement likelihoods, combine by moment
-matching. Mode switching is a continuous-time Markov chain: a model is kept over dt with
-probability exp(−dt / sojourn time), so irregular report intervals (AIS, dropouts) are exact.
+The motion models (`MotionModel`, `ship_models`) share one state ``[x, y, v_n, v_e, ω]``
+(NED m, m/s, course rate rad/s, + clockwise): constant velocity (CV, ω held at 0); the
+coordinated turn at a known rate (Bar-Shalom, Li & Kirubarajan, *Estimation with
+Applications to Tracking and Navigation*, 2001, Sec. 11.7.1), at each rate of a ship's
+turn-rate grid (±1.5°/s, ±3°/s); and the nearly coordinated turn with ω estimated (ω a
+random walk; BLK Sec. 11.7.2), for turns off the grid. The estimated-ω CT is nonlinear, so
+all are run as extended Kalman filters (the others are linear: their EKF is the Kalman
+filter). The IMM cycle is Blom & Bar-Shalom's (IEEE Trans. AC-33(8), 1988; BLK Sec. 11.6.6):
+mix by the mode-transition probabilities, predict and update each model, weigh the models
+by their measurement likelihoods, combine by moment matching (the mean and covariance of the
+mixture, the spread of the models' means included). Mode switching is a continuous-time
+Markov chain: a model is kept over dt with probability exp(−dt / its sojourn time) and left
+for each other model alike, so irregular report intervals (AIS, dropouts) are exact. The
+forecast is the mixture's, propagated with the same transitions (the mean-square-optimal
+prediction under the model; the most likely model alone forecast worse, see
+docs/evaluation.md).
 
 Measurements, one model per source (`Measurement`):
 
@@ -80,6 +87,8 @@ class MotionModel:
     """Mean time the target stays in this mode (the transition matrix's diagonal)."""
     mu0: float = 0.5
     """Probability of this model when a track starts (normalised over the models)."""
+    leaves_to: tuple[str, ...] | None = None
+    """The models this mode is left for (alike); None: every other model."""
 
 
 SHIP_TURN_RATES_RAD_S = (math.radians(1.5), math.radians(3.0))
@@ -93,16 +102,16 @@ def ship_models() -> tuple[MotionModel, ...]:
     """The default IMM: CV; CT at each rate of `SHIP_TURN_RATES_RAD_S` to port and to
     starboard; and a CT with ω estimated, for turns off the grid (a model-scale ship's
     10°/s, a turn's onset). Sojourn times are the modes' mean durations: a ship holds its
-    course for minutes between alterations (CV: 300 s; a 2.5 s radar sweep keeps the mode
-    with p = exp(−2.5/300) = 0.992); a turn of 30-45 s moves its weight between the grid's
-    rates as it starts, holds and ends, so each known-rate CT is held ~15 s (p = 0.85 per
-    sweep); the estimated-ω CT is a transient of ~10 s."""
+    course for a couple of minutes between alterations (CV: 120 s; a 2.5 s radar sweep keeps
+    the mode with p = exp(−2.5/120) = 0.98); a turn of 30-45 s moves its weight between the
+    grid's rates as it starts, holds and ends, so each known-rate CT is held ~15 s
+    (p = 0.85 per sweep); the estimated-ω CT is a transient of ~10 s."""
     turns: list[MotionModel] = []
     for w in SHIP_TURN_RATES_RAD_S:
         for sign, side in ((1.0, "stbd"), (-1.0, "port")):
             turns.append(MotionModel(f"ct{math.degrees(w):g}{side}", True, 0.03,
                                      turn_rate_rad_s=sign * w, sojourn_s=15.0, mu0=0.1))
-    return (MotionModel("cv", False, 0.02, sojourn_s=300.0, mu0=0.5), *turns,
+    return (MotionModel("cv", False, 0.02, sojourn_s=120.0, mu0=0.5), *turns,
             MotionModel("ct", True, 0.15, math.radians(2.0), sojourn_s=10.0, mu0=0.1))
 
 
@@ -231,6 +240,10 @@ class TrackEstimate:
     age_s: float
     """Seconds since the last measurement taken."""
     coasting: bool
+    speed_mps: float = math.nan
+    """The mixture's mean speed Σ μ_j |v_j|. While coasting the turn models' velocities fan
+    out, so the mean velocity vector (``x[2:4]``) shortens although no model slows down:
+    this, not |mean v|, is the target's speed."""
 
 
 @dataclass
@@ -257,7 +270,7 @@ def _wrap(a: float) -> float:
 
 
 class ImmTracker:
-    """CV + CT IMM on timestamped measurements (see the module docstring)."""
+    """The IMM of `TrackerParams.models` on timestamped measurements (module docstring)."""
 
     def __init__(self, params: TrackerParams | None = None) -> None:
         self.params = params or TrackerParams()
@@ -266,6 +279,11 @@ class ImmTracker:
         self._specs = self.params.models
         self._n = len(self._specs)
         self._mu = self._mu0()
+        names = [m.name for m in self._specs]
+        self._leaves = [[j for j, other in enumerate(names) if j != i and (
+            m.leaves_to is None or other in m.leaves_to)] for i, m in enumerate(self._specs)]
+        if any(not to for to in self._leaves) and self._n > 1:
+            raise ValueError("TrackerParams.models: a model's leaves_to names no other model")
         self._t = -math.inf
         self._pending: Measurement | None = None
         self._refused: Measurement | None = None
@@ -313,10 +331,11 @@ class ImmTracker:
         n = self._n
         if n == 1:
             return np.ones((1, 1))
-        pi = np.empty((n, n))
+        pi = np.zeros((n, n))
         for i, spec in enumerate(self._specs):
             stay = math.exp(-dt / spec.sojourn_s)
-            pi[i, :] = (1.0 - stay) / max(n - 1, 1)
+            to = self._leaves[i]
+            pi[i, to] = (1.0 - stay) / len(to)
             pi[i, i] = stay
         return pi
 
@@ -586,7 +605,9 @@ class ImmTracker:
         x, p = self._combine(models, mu)
         interval = self.report_interval_s
         coasting = math.isfinite(interval) and dt > self.params.coast_after_periods * interval
-        return TrackEstimate(t_s, x, p, tuple(float(m) for m in mu), dt, coasting)
+        speed = float(sum(float(w) * math.hypot(m.x[2], m.x[3]) for w, m in zip(mu, models,
+                                                                                 strict=True)))
+        return TrackEstimate(t_s, x, p, tuple(float(m) for m in mu), dt, coasting, speed)
 
     def forecast(self, t_s: float, n_steps: int, dt_s: float) -> TargetForecast | None:
         """The combined position and its covariance at t_s + j·dt_s, j = 0..n_steps."""
@@ -778,7 +799,7 @@ class TargetFeed:
             return None
         px, py, vn, ve, w = (float(v) for v in est.x)
         p = self.imm.params
-        speed = math.hypot(vn, ve)
+        speed = est.speed_mps
         cov = tuple(tuple(float(v) for v in row) for row in est.cov[:4, :4])
         fc = (self.imm.forecast(t_s, self.forecast_steps, self.forecast_dt_s)
               if with_forecast else None)

@@ -96,7 +96,7 @@ def test_coasting_grows_the_covariance_and_says_so() -> None:
     assert fresh is not None and late is not None
     assert not fresh.coasting and late.coasting
     assert np.trace(late.cov[:2, :2]) > 4.0 * np.trace(fresh.cov[:2, :2])
-    assert math.hypot(late.x[2], late.x[3]) == pytest.approx(7.0, abs=0.3)
+    assert late.speed_mps == pytest.approx(7.0, abs=0.3)
 
 
 def test_a_jump_is_gated_and_a_persistent_one_restarts_on_the_last_velocity() -> None:
