@@ -87,8 +87,6 @@ class MotionModel:
     """Mean time the target stays in this mode (the transition matrix's diagonal)."""
     mu0: float = 0.5
     """Probability of this model when a track starts (normalised over the models)."""
-    leaves_to: tuple[str, ...] | None = None
-    """The models this mode is left for (alike); None: every other model."""
 
 
 SHIP_TURN_RATES_RAD_S = (math.radians(1.5), math.radians(3.0))
@@ -279,11 +277,8 @@ class ImmTracker:
         self._specs = self.params.models
         self._n = len(self._specs)
         self._mu = self._mu0()
-        names = [m.name for m in self._specs]
-        self._leaves = [[j for j, other in enumerate(names) if j != i and (
-            m.leaves_to is None or other in m.leaves_to)] for i, m in enumerate(self._specs)]
-        if any(not to for to in self._leaves) and self._n > 1:
-            raise ValueError("TrackerParams.models: a model's leaves_to names no other model")
+        if not self._specs:
+            raise ValueError("TrackerParams.models: at least one motion model is needed")
         self._t = -math.inf
         self._pending: Measurement | None = None
         self._refused: Measurement | None = None
@@ -331,11 +326,10 @@ class ImmTracker:
         n = self._n
         if n == 1:
             return np.ones((1, 1))
-        pi = np.zeros((n, n))
+        pi = np.empty((n, n))
         for i, spec in enumerate(self._specs):
             stay = math.exp(-dt / spec.sojourn_s)
-            to = self._leaves[i]
-            pi[i, to] = (1.0 - stay) / len(to)
+            pi[i, :] = (1.0 - stay) / (n - 1)
             pi[i, i] = stay
         return pi
 

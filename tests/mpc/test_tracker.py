@@ -143,3 +143,38 @@ def test_track_timeout_is_at_least_three_report_periods() -> None:
     """A 0.2 Hz radar's track is lost after 15 s, not FS_TGT_TMO's 10 s."""
     assert track_timeout_s(5.0, 10.0) == 15.0
     assert track_timeout_s(1.0, 10.0) == 10.0
+
+
+def test_after_a_dropout_in_a_turn_the_first_fix_is_a_turn_not_a_faster_target() -> None:
+    """radar-sparse's 30 s dropouts hide most of a 2°/s turn: the first fix after each is
+    ~140 m off the straight-line coast. The known-rate turn models explain it by the turn,
+    so the speed reported at that fix stays within 2.5 m/s of the target's 7 m/s (one 10 m
+    range fix cannot pin the speed closer; measured: at most 2.0 off on seeds 0-3), where a
+    CV + estimated-ω IMM read it as a faster target (11.8-14.1 m/s)."""
+    from benchmarks.bench_tracker import _dropouts, _measurement, _own_xy
+    from mpc.tracker import SourceNoise
+    from sitl.target import TargetSensor, TargetTrajectory
+
+    sc = load_scenario("radar-sparse")
+    spec = sc.target_source
+    traj = TargetTrajectory(sc.target, sc.duration_s + 60.0)
+    drops = _dropouts(sc)
+    noise = SourceNoise.for_source("radar", range_std_m=spec.range_sigma_m,
+                                   bearing_std_rad=spec.bearing_sigma_rad)
+    for seed in range(3):
+        sensor = TargetSensor(spec, traj, np.random.default_rng(seed))
+        tr = ImmTracker()
+        checked = 0
+        for t_int in range(int(sc.duration_s) + 1):
+            for t_fix in sensor.due(float(t_int)):
+                if any(a <= t_fix < b for a, b in drops):
+                    continue
+                ox, oy = _own_xy(traj, t_fix, sc.start.range_m)
+                assert tr.update(_measurement(sensor.observe(t_fix, ox, oy), spec, noise,
+                                              ox, oy))
+                if any(b <= t_fix < b + 1.0 for _a, b in drops):
+                    est = tr.estimate(t_fix)
+                    assert est is not None
+                    assert est.speed_mps == pytest.approx(traj.state(t_fix).speed_mps, abs=2.5)
+                    checked += 1
+        assert checked == len(drops) and tr.counts.restarts == 0
