@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, get_type_hints
 
 from autopilot.params import CONSTRAINTS, PARAMS, SPECS
+from mpc.types import TRACKERS
 
 
 class ConfigError(ValueError):
@@ -109,6 +110,9 @@ class TargetConfig:
     mmsi: int = _f(0, ge=0, le=999_999_999, doc="AIS: MMSI to follow (0 = first seen)")
     radar_target: int = _f(0, ge=0, le=99, doc="radar: TTM target number (0 = first)")
     follow_sysid: int = _param("FOLL_SYSID")
+    tracker: str = _f("singer", choices=TRACKERS,
+                      doc="singer: one Singer-model Kalman filter; imm: the multiple-model "
+                          "tracker (docs/navigation.md)")
     rate_hz: float = _f(0.0, ge=0.0, le=50.0,
                         doc="expected report rate; 0 = the source's (radar 0.4, AIS 0.1, "
                             "MAVLink 1)")

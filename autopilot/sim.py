@@ -83,7 +83,8 @@ def _target_source_lines(spec: Any) -> list[str]:
     from sitl.target import AIS_CLASS_A_LONGEST_S
 
     rate = 1.0 / AIS_CLASS_A_LONGEST_S if spec.schedule == "ais-class-a" else spec.rate_hz
-    return [f"rate_hz = {float(rate)!r}",
+    return [f"tracker = {spec.tracker!r}",
+            f"rate_hz = {float(rate)!r}",
             f"position_sigma_m = {float(spec.position_sigma_m)!r}",
             f"range_sigma_m = {float(spec.range_sigma_m)!r}",
             f"bearing_sigma_deg = {math.degrees(spec.bearing_sigma_rad)!r}",

@@ -114,7 +114,8 @@ class TargetTracker:
         """Times the followed id changed (first seen, forgotten, DO_FOLLOW)."""
 
     def _new_feed(self) -> TargetFeed:
-        return TargetFeed(self.source, self._noise, self._params, period_s=self.period_s)
+        return TargetFeed(self.source, self._noise, self._params, period_s=self.period_s,
+                          tracker=self.cfg.tracker)
 
     # ---- selection -----------------------------------------------------------------------
 
@@ -137,8 +138,8 @@ class TargetTracker:
 
     def _select(self, target_id: str | None) -> None:
         """Start over on another id: a fresh filter, the old one's counts kept."""
-        self._resets += self._filter.imm.counts.restarts
-        self._filter_rejected += self._filter.imm.counts.rejected
+        self._resets += self._filter.tracker.counts.restarts
+        self._filter_rejected += self._filter.tracker.counts.rejected
         self._filter = self._new_feed()
         self._selected = target_id
         self.switches += 1
@@ -225,13 +226,13 @@ class TargetTracker:
     @property
     def rejected(self) -> int:
         """Observations of the target refused: unusable, out of order, or outside the gate."""
-        return (self._rejected + self._filter_rejected + self._filter.imm.counts.rejected
+        return (self._rejected + self._filter_rejected + self._filter.tracker.counts.rejected
                 + self._filter.unusable)
 
     @property
     def resets(self) -> int:
         """Times the track restarted on a target the gate kept refusing (mpc.tracker)."""
-        return self._resets + self._filter.imm.counts.restarts
+        return self._resets + self._filter.tracker.counts.restarts
 
     @property
     def duplicates(self) -> int:
@@ -240,9 +241,9 @@ class TargetTracker:
 
     def age_s(self, t: float) -> float:
         """Seconds since the target's last accepted observation (inf if none)."""
-        if not self._filter.imm.started or not _finite(t):
+        if not self._filter.tracker.started or not _finite(t):
             return math.inf
-        return max(0.0, t - self._filter.imm.last_update_s)
+        return max(0.0, t - self._filter.tracker.last_update_s)
 
     def valid(self, t: float) -> bool:
         """True while the target has been seen within ``lose_after_s``."""

@@ -1,7 +1,8 @@
-"""Target prediction (Eq. 4, for the controllers) and the former target filter.
+"""Target prediction (Eq. 4, for the controllers) and the Singer target filter.
 
-`TargetFilter` was the product's target filter before the IMM tracker (mpc/tracker.py); it
-is kept as the baseline that benchmarks/bench_tracker.py measures the tracker against.
+`TargetFilter` is the default target tracker (behind `mpc.tracker.SingerTracker`, config
+``[target] tracker = "singer"``); the IMM of mpc/tracker.py is the other choice, and
+benchmarks/bench_tracker.py measures the two against each other.
 
 Raw differences of noisy fixes make a useless turn rate, so the target's position is
 filtered first: a linear Kalman filter on the Singer manoeuvring-target model (acceleration
@@ -76,6 +77,10 @@ class TargetFilter:
         """Time of the last accepted fix (-inf before the first)."""
         return self._t
 
+    def transition(self, dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Discrete F and Q of the Singer model over ``dt`` (state [x, y, vx, vy, ax, ay])."""
+        return self._transition(dt)
+
     def _transition(self, dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Discrete F and Q of the Singer model for step dt (van Loan's method)."""
         key = round(dt, 6)
@@ -139,10 +144,11 @@ class TargetFilter:
         h_rows = [0, 1] if vel is None else [0, 1, 2, 3]
         z = np.array([x_m, y_m] if vel is None else [x_m, y_m, vel[0], vel[1]])
         r_diag = [std**2] * 2 + ([self.params.vel_std_mps**2] * 2 if vel is not None else [])
+        r = np.diag(r_diag)
         h = np.zeros((len(h_rows), 6))
         h[np.arange(len(h_rows)), h_rows] = 1.0
         innov = z - h @ x
-        s = h @ p @ h.T + np.diag(r_diag)
+        s = h @ p @ h.T + r
         d2 = float(innov[:2] @ np.linalg.solve(s[:2, :2], innov[:2]))
         if d2 > _CHI2_2DOF_999:
             self._misses += 1
@@ -156,7 +162,7 @@ class TargetFilter:
         k = np.linalg.solve(s, h @ p).T
         self._x = x + k @ innov
         i_kh = np.eye(6) - k @ h
-        self._p = i_kh @ p @ i_kh.T + k @ np.diag(r_diag) @ k.T  # Joseph form
+        self._p = i_kh @ p @ i_kh.T + k @ r @ k.T  # Joseph form
         self._t = t_s
         return True
 
@@ -166,6 +172,11 @@ class TargetFilter:
             return self._x.copy(), self._p.copy()
         f, q = self._transition(dt)
         return f @ self._x, f @ self._p @ f.T + q
+
+    def state_at(self, t_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """State [x, y, vx, vy, ax, ay] and its covariance predicted to ``t_s`` (after the
+        first fix)."""
+        return self._predict(max(0.0, t_s - self._t))
 
     def track(self, t_s: float) -> TargetTrack | None:
         """The target's filtered state extrapolated to ``t_s`` (None before the first fix)."""

@@ -43,17 +43,20 @@ growing as the models say; `TrackEstimate.coasting` is set once the last fix is 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
-from mpc.types import TargetForecast, TargetTrack
+from mpc.target_filter import TargetFilter, TargetFilterParams
+from mpc.types import TRACKERS, TargetForecast, TargetTrack
 
 __all__ = [
+    "TRACKERS",
     "ImmTracker",
     "Measurement",
+    "SingerTracker",
     "SourceNoise",
     "TargetFeed",
     "TrackEstimate",
@@ -207,7 +210,7 @@ class Measurement:
                  if self.vel_n_mps is not None and self.vel_e_mps is not None else 0.0)
         stds = [self.pos_std_m] if not self.polar else [self.range_std_m, self.bearing_std_rad]
         return (abs(x) <= MAX_POSITION_M and abs(y) <= MAX_POSITION_M
-                and speed <= MAX_SPEED_MPS and all(s > 0.0 for s in stds))
+                and speed <= MAX_SPEED_MPS and all(0.0 < s <= MAX_POSITION_M for s in stds))
 
 
 MAX_POSITION_M = 1.0e7
@@ -642,6 +645,111 @@ def _white_accel_q(dt: float, sigma_a: float) -> NDArray[np.float64]:
     return q
 
 
+# ---- the single-model Singer filter behind the same interface ----------------------------
+
+@dataclass(frozen=True, slots=True)
+class SingerCounts:
+    """What `SingerTracker` has done (the fields of `_Counts` that the daemon reports)."""
+
+    accepted: int
+    restarts: int
+    rejected: int
+
+
+SINGER_RADAR_FLOOR_M = 5.0
+SINGER_RADAR_RANGE_FRACTION = 0.01
+"""The Singer filter's radar fix: σ = max(SINGER_RADAR_FLOOR_M, this × range) per axis."""
+SINGER_VELOCITY_KNOWN_MPS = 2.0
+"""The Singer filter's track is reported once its velocity's σ is below this (it starts at
+5 m/s on a fix without a velocity; a second fix brings it to ~1-1.5 m/s)."""
+
+
+class SingerTracker:
+    """`mpc.target_filter.TargetFilter` (Singer manoeuvring-target model) on `Measurement`s.
+
+    A radar's range and bearing become a position with σ = max(5 m, 1% of range) on each
+    axis, the filter's own radar rule (it does not take the configured σ_r, σ_θ: with the
+    polar error's ellipse, 10 m in range, its 0.05 m/s² gates out a 2°/s turn's fixes and
+    restarts); a reported velocity goes in with ``vel_std_mps``. A fix without a velocity
+    starts (or restarts) the filter at speed 0 with a 5 m/s σ: no track is reported until
+    the next fix has made one (`target_track`). The forecast is the Singer model's, with its
+    covariance. It has no coasting flag of its own: `TargetFeed` sets it from the report
+    interval."""
+
+    def __init__(self, params: TargetFilterParams | None = None) -> None:
+        self.filter = TargetFilter(params)
+        self._refused = 0
+        self._accepted = 0
+
+    @property
+    def started(self) -> bool:
+        """True once a first fix has been taken."""
+        return self.filter.initialised
+
+    @property
+    def last_update_s(self) -> float:
+        """Time of the last fix taken (-inf before the first)."""
+        return self.filter.last_update_s
+
+    @property
+    def counts(self) -> SingerCounts:
+        return SingerCounts(accepted=self._accepted, restarts=self.filter.resets,
+                            rejected=self.filter.rejected + self._refused)
+
+    def update(self, meas: Measurement) -> bool:
+        """Take one measurement; False if it was refused (absurd, out of order, gated)."""
+        if not meas.finite():
+            self._refused += 1
+            return False
+        x, y = meas.position()
+        std = (max(SINGER_RADAR_FLOOR_M, SINGER_RADAR_RANGE_FRACTION * meas.range_m)
+               if meas.range_m is not None else meas.pos_std_m)
+        ok = self.filter.update(meas.t_s, x, y, meas.vel_n_mps if meas.has_velocity else None,
+                                meas.vel_e_mps if meas.has_velocity else None, pos_std_m=std)
+        self._accepted += ok
+        return ok
+
+    def target_track(self, t_s: float) -> TargetTrack | None:
+        """The filter's track at ``t_s``, with the covariance of [x, y, v_n, v_e]; None
+        while it has no velocity (σ above `SINGER_VELOCITY_KNOWN_MPS`: a start or restart
+        on a fix without one, before the next fix), never a target at rest it made up."""
+        tr = self.filter.track(t_s)
+        if tr is None or self.filter.velocity_std_mps > SINGER_VELOCITY_KNOWN_MPS:
+            return None
+        _, p = self.filter.state_at(t_s)
+        cov = tuple(tuple(float(v) for v in row) for row in p[:4, :4])
+        return TargetTrack(tr.t_s, tr.x_m, tr.y_m, tr.course_rad, tr.speed_mps,
+                           tr.speed_rate_mps2, tr.turn_rate_rad_s, covariance=cov)
+
+    def forecast(self, t_s: float, n_steps: int, dt_s: float) -> TargetForecast | None:
+        """Position and its covariance at t_s + j·dt_s, j = 0..n_steps (the Singer model)."""
+        if not self.filter.initialised:
+            return None
+        x, p = self.filter.state_at(t_s)
+        f, q = self.filter.transition(dt_s)
+        xs = np.empty(n_steps + 1)
+        ys = np.empty(n_steps + 1)
+        cov = np.empty((n_steps + 1, 2, 2))
+        for j in range(n_steps + 1):
+            if j > 0:
+                x, p = f @ x, f @ p @ f.T + q
+            xs[j], ys[j], cov[j] = x[0], x[1], p[:2, :2]
+        return TargetForecast(t_s, dt_s, xs, ys, cov)
+
+
+def singer_params(source: str, noise: SourceNoise, period_s: float) -> TargetFilterParams:
+    """The Singer filter's noise for a source: its position σ, and the σ of the velocity it
+    reports (AIS SOG, MAVLink per axis; a radar's own tracker's SOG/COG,
+    `RADAR_VELOCITY_STD_MPS`)."""
+    vel = {"ais": noise.sog_std_mps, "mavlink": noise.vel_std_mps}.get(source,
+                                                                       RADAR_VELOCITY_STD_MPS)
+    # A target the gate keeps refusing (a hard turn) is restarted on before the Target
+    # failsafe's timeout would call it lost: within half of it.
+    misses = max(2, min(5, int(0.5 * track_timeout_s(period_s) / period_s)))
+    return TargetFilterParams(pos_std_m=noise.position_std_m, vel_std_mps=vel,
+                              gate_misses_before_reset=misses)
+
+
 # ---- one target's reports → measurements → the IMM -----------------------------------------
 
 SOURCE_PERIOD_S = {"radar": 2.5, "ais": 10.0, "mavlink": 1.0}
@@ -691,6 +799,9 @@ SAME_FIX_MAX_S = 0.5
 RADAR_VELOCITY_FOR_START = True
 """A radar's SOG/COG (its own tracker's output, not a measurement) starts a track; it is
 never fused afterwards."""
+RADAR_VELOCITY_STD_MPS = 0.5
+"""The Singer filter takes a radar's SOG/COG (with this 1σ per axis) while its own
+velocity is less certain: at the start and after a restart."""
 
 
 def _num(v: object) -> float | None:
@@ -710,11 +821,20 @@ class TargetFeed:
 
     def __init__(self, source: str, noise: SourceNoise | None = None,
                  params: TrackerParams | None = None, *, period_s: float | None = None,
-                 forecast_steps: int = 30, forecast_dt_s: float = 1.0) -> None:
+                 forecast_steps: int = 30, forecast_dt_s: float = 1.0,
+                 tracker: str = "singer") -> None:
+        if tracker not in TRACKERS:
+            raise ValueError(f"tracker: {tracker!r} is not one of {', '.join(TRACKERS)}")
         self.source = source
         self.noise = noise or SourceNoise.for_source(source)
         self.period_s = float(period_s or SOURCE_PERIOD_S.get(source, 1.0))
-        self.imm = ImmTracker(params)
+        self.kind = tracker
+        self.imm: ImmTracker | None = ImmTracker(params) if tracker == "imm" else None
+        self.singer: SingerTracker | None = (
+            SingerTracker(singer_params(source, self.noise, self.period_s))
+            if tracker == "singer" else None)
+        self.tracker: ImmTracker | SingerTracker = self.imm or self.singer  # type: ignore[assignment]
+        self._coast_after_periods = (params or TrackerParams()).coast_after_periods
         self.forecast_steps = forecast_steps
         self.forecast_dt_s = forecast_dt_s
         self._last_fix_t = -math.inf
@@ -737,7 +857,7 @@ class TargetFeed:
             return None
         vel: dict[str, object] = {}
         use_vel = self.source in ("ais", "mavlink") or (
-            self.source == "radar" and RADAR_VELOCITY_FOR_START and not self.imm.started)
+            self.source == "radar" and RADAR_VELOCITY_FOR_START and self._velocity_unknown())
         if use_vel and sog is not None and cog is not None and 0.0 <= sog <= 100.0:
             if self.source == "mavlink":
                 cov = ((n.vel_std_mps**2, 0.0), (0.0, n.vel_std_mps**2))
@@ -768,6 +888,15 @@ class TargetFeed:
                                **vel)  # type: ignore[arg-type]
         return None
 
+    def _velocity_unknown(self) -> bool:
+        """True while the track has no velocity better than a radar's own SOG/COG: before
+        the first fix, and for the Singer filter while its velocity's σ exceeds
+        `RADAR_VELOCITY_STD_MPS` (after a restart, which starts with no velocity); the IMM
+        keeps its velocity through a restart."""
+        if self.singer is not None:
+            return self.singer.filter.velocity_std_mps > RADAR_VELOCITY_STD_MPS
+        return not self.tracker.started
+
     def update(self, report: object, own_xy: tuple[float, float] | None = None,
                to_ned: object = None) -> bool:
         """Take one report; True if it updated the track."""
@@ -784,10 +913,20 @@ class TargetFeed:
             self.unusable += 1
             return False
         self._last_fix_t = t
-        return self.imm.update(meas)
+        return self.tracker.update(meas)
 
     def track(self, t_s: float, *, with_forecast: bool = True) -> TargetTrack | None:
         """The target at ``t_s`` as the controller takes it (None before a track exists)."""
+        if self.singer is not None:
+            tr = self.singer.target_track(t_s)
+            if tr is None:
+                return None
+            age = t_s - self.singer.last_update_s
+            fc = (self.singer.forecast(t_s, self.forecast_steps, self.forecast_dt_s)
+                  if with_forecast else None)
+            return replace(tr, forecast=fc,
+                           coasting=age > self._coast_after_periods * self.period_s)
+        assert self.imm is not None
         est = self.imm.estimate(t_s)
         if est is None:
             return None

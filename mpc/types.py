@@ -11,6 +11,10 @@ import enum
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+TRACKERS = ("singer", "imm")
+"""The target trackers (config ``[target] tracker``; mpc.tracker.TargetFeed): one Kalman
+filter on the Singer manoeuvring-target model (the default), or the multiple-model tracker."""
+
 
 @dataclass(frozen=True, slots=True)
 class OwnShip:

@@ -29,6 +29,7 @@ from mpc.controllers import build_controller
 from mpc.guidance import in_zone, optimal_distance, stern_angle
 from mpc.tracker import SourceNoise, TargetFeed, track_timeout_s
 from mpc.types import Controller, OwnShip, StepStatus, TargetTrack
+from sitl.devices.gnss import GNSS_LATENCY_S
 from sitl.devices.target import TargetSim
 from sitl.metrics import compute_metrics
 from sitl.plant import Plant, scenario_environment, scenario_vessels, start_state
@@ -135,7 +136,7 @@ class _TargetLink:
         self.plant = plant
         self.sim = TargetSim(spec, trajectory, plant, rng)
         self.feed = TargetFeed(spec.kind, scenario_source_noise(spec),
-                               period_s=self.sim.period_s)
+                               period_s=self.sim.period_s, tracker=spec.tracker)
         self.timeout_s = track_timeout_s(self.feed.period_s)
         self.faults = list(simulated_faults(sc))
         self._decode: Any
@@ -162,9 +163,12 @@ class _TargetLink:
             if self.sim.silent_at(t_r):
                 continue
             data = self.sim.report(t_r)
+            # As in the daemon: a radar's range and bearing are placed off own ship, whose
+            # first navigation fix comes GNSS_LATENCY_S after t = 0 (before it, unusable).
             own = self.plant.state_at(t_r)
+            own_xy = (own[3], own[4]) if t_r >= GNSS_LATENCY_S else None
             for obs in self._decode(data, t_r):
-                self.feed.update(obs, (own[3], own[4]), self._to_ned)
+                self.feed.update(obs, own_xy, self._to_ned)
 
     def _to_ned(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
         x, y, _ = self.plant.from_geodetic(lat_deg, lon_deg)
@@ -173,7 +177,7 @@ class _TargetLink:
     def track(self, t: float) -> TargetTrack | None:
         """The track at t, None before it exists or once older than the Target timeout."""
         tr = self.feed.track(t)
-        if tr is None or t - self.feed.imm.last_update_s > self.timeout_s:
+        if tr is None or t - self.feed.tracker.last_update_s > self.timeout_s:
             return None
         return tr
 

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from mpc.guidance import GuidanceParams, Zone
+from mpc.types import TRACKERS
 
 TARGET_SOURCE_KINDS = ("ais", "radar", "mavlink")
 """Where target fixes come from; each kind has its own default rate, noise and velocity."""
@@ -134,6 +135,9 @@ class TargetSourceSpec:
     schedule: str = "fixed"
     """When reports come: ``fixed`` (every 1 / rate_hz) or ``ais-class-a`` (ITU-R M.1371
     Class A intervals by speed and turn, sitl.target.ais_class_a_interval_s)."""
+    tracker: str = "singer"
+    """The daemon's target tracker for this source (`mpc.tracker.TRACKERS`): its config
+    ``[target] tracker``, and the evaluator's."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -511,6 +515,7 @@ def _target_source(t: _Table) -> TargetSourceSpec:
         # AIS without a rate_hz reports on the Class A schedule; a rate_hz given is fixed.
         schedule=t.string("schedule", "ais-class-a" if kind == "ais" and "rate_hz" not in
                           t.data else "fixed", choices=TARGET_SCHEDULES),
+        tracker=t.string("tracker", "singer", choices=TRACKERS),
     )
     t.done()
     return spec

@@ -36,7 +36,7 @@ from drivers.transport import ByteStream, MemoryHub
 from mpc.integrate import check_step
 from sitl.devices.board import Stm32BoardSim
 from sitl.devices.clock import SimClock
-from sitl.devices.gnss import PROTOCOLS, GnssNoise, GnssReceiverSim
+from sitl.devices.gnss import GNSS_LATENCY_S, PROTOCOLS, GnssNoise, GnssReceiverSim
 from sitl.devices.target import DEFAULT_MMSI, DEFAULT_SYSTEM_ID, TargetSim
 from sitl.evaluate import SERIES_KEYS, RunResult, add_geometry
 from sitl.metrics import compute_metrics
@@ -133,7 +133,7 @@ class World:
         names: Mapping[str, str] | None = None,
         gnss_protocol: str | Mapping[str, str] = "nmea", heading_source: str = "baseline",
         heading_receiver: str = "bow", origin: tuple[float, float, float] | None = None,
-        speed: float = 1.0, gnss_latency_s: float = 0.05, mmsi: int = DEFAULT_MMSI,
+        speed: float = 1.0, gnss_latency_s: float = GNSS_LATENCY_S, mmsi: int = DEFAULT_MMSI,
         target_name: str = "TARGET", target_system_id: int = DEFAULT_SYSTEM_ID,
         duration_s: float | None = None,
     ) -> None:

@@ -55,6 +55,11 @@ _COG_MIN_SPEED_MPS = 0.05
 """Below this the receiver reports no course over ground."""
 
 
+GNSS_LATENCY_S = 0.05
+"""The receivers' default delay from an epoch to its bytes: in `autopilot sim` own ship's
+first navigation fix comes this long after t = 0."""
+
+
 @dataclass(frozen=True, slots=True)
 class GnssNoise:
     """Error model of a receiver: position 1σ and correlation time per fix quality."""
@@ -99,7 +104,7 @@ class GnssReceiverSim:
     def __init__(self, name: str, plant: Plant, antenna_xy_m: tuple[float, float],
                  protocol: str = "nmea", rate_hz: float = 10.0, noise: GnssNoise | None = None,
                  rng: np.random.Generator | None = None, *, clock: SimClock | None = None,
-                 latency_s: float = 0.05, quality: FixQuality = FixQuality.RTK_FIXED,
+                 latency_s: float = GNSS_LATENCY_S, quality: FixQuality = FixQuality.RTK_FIXED,
                  heading: str | None = None, moving_base: GnssReceiverSim | None = None,
                  utc_start: dt.datetime = DEFAULT_UTC_START, talker: str = "GN",
                  reacquire_single_s: float = 1.0, reacquire_float_s: float = 3.0) -> None:

@@ -16,6 +16,7 @@ from autopilot.config import GnssConfig, TargetConfig
 from autopilot.navigation import Navigator
 from autopilot.targets import CONTACTS_MAX, TargetTracker, normalise_id
 from drivers.messages import TargetObservation, wrap_2pi
+from mpc.types import TRACKERS
 
 ORIGIN = (43.1, 5.9, 0.0)
 NAV = Navigator(GnssConfig(), origin=ORIGIN)
@@ -97,13 +98,16 @@ def test_radar_without_own_position_is_refused() -> None:
     assert tr.rejected == 1 and tr.track(0.0) is None
 
 
-def test_radar_noise_grows_with_range_and_the_track_is_steady() -> None:
+@pytest.mark.parametrize("tracker", TRACKERS)
+def test_radar_noise_grows_with_range_and_the_track_is_steady(tracker: str) -> None:
     """A stationary radar target at 1.5 km (10 m, 0.5° noise) settles within metres.
 
-    One fix is off by 10 m in range and 13 m across; the settled track (RMS over its last
-    40 fixes) by under 8 m, and it does not drift."""
+    One fix is off by 10 m in range and 13 m across; either tracker ends within 8 m with
+    its speed near 0, and does not drift. The IMM (its CV model's 0.02 m/s²) also keeps the
+    settled track (RMS over its last 40 fixes) under 8 m; the Singer filter (0.05 m/s²,
+    made for a manoeuvring target) follows the noise more: ~10 m."""
     rng = np.random.default_rng(3)
-    tr = _tracker(source="radar")
+    tr = _tracker(source="radar", tracker=tracker)
     truth = (900.0, 1200.0)
     r0, b0 = math.hypot(*truth), math.atan2(truth[1], truth[0])
     errs = []
@@ -117,7 +121,9 @@ def test_radar_noise_grows_with_range_and_the_track_is_steady() -> None:
             errs.append(math.hypot(track.x_m - truth[0], track.y_m - truth[1]))
     track = tr.track(300.0)
     assert track is not None and tr.rejected == 0
-    assert float(np.sqrt(np.mean(np.square(errs)))) < 8.0
+    assert math.hypot(track.x_m - truth[0], track.y_m - truth[1]) < 8.0
+    if tracker == "imm":
+        assert float(np.sqrt(np.mean(np.square(errs)))) < 8.0
     assert track.speed_mps < 0.3
 
 
@@ -247,13 +253,13 @@ _OBS = st.builds(
 
 @given(st.sampled_from(["ais", "radar", "mavlink"]), st.lists(_OBS, max_size=30),
        st.one_of(st.none(), st.tuples(st.floats(), st.floats())),
-       st.floats(allow_nan=True, allow_infinity=True))
+       st.floats(allow_nan=True, allow_infinity=True), st.sampled_from(TRACKERS))
 def test_random_observations_never_raise_or_give_a_non_finite_track(
     source: str, observations: list[TargetObservation], own: tuple[float, float] | None,
-    t_query: float,
+    t_query: float, tracker: str,
 ) -> None:
-    """Whatever arrives, update never raises and a track, when given, is finite."""
-    tr = _tracker(source=source)
+    """Whatever arrives, either tracker's update never raises and a track is finite."""
+    tr = _tracker(source=source, tracker=tracker)
     for obs in observations:
         assert tr.update(obs, own) in (True, False)
     for t in (t_query, *(o.t for o in observations[-3:])):

@@ -14,6 +14,7 @@ from drivers.messages import TargetObservation
 from drivers.radar import encode_tll, encode_ttm
 from drivers.targets import TargetDecoder
 from mpc.tracker import ImmTracker, Measurement, TargetFeed, TrackerParams, track_timeout_s
+from mpc.types import TRACKERS
 from sitl.scenario import Scenario, load_scenario
 
 SEEDS = 8
@@ -120,10 +121,11 @@ def test_gate_is_the_documented_chi_square_quantile() -> None:
     assert TrackerParams().gate_nis == pytest.approx(18.42, abs=0.01)
 
 
-def test_ttm_and_tll_of_one_sweep_are_one_observation() -> None:
-    """A radar's sweep sent as TTM + TLL (one timestamp) is one fix for the tracker."""
+@pytest.mark.parametrize("tracker", TRACKERS)
+def test_ttm_and_tll_of_one_sweep_are_one_observation(tracker: str) -> None:
+    """A radar's sweep sent as TTM + TLL (one timestamp) is one fix for either tracker."""
     dec = TargetDecoder("radar")
-    feed = TargetFeed("radar", period_s=2.5)
+    feed = TargetFeed("radar", period_s=2.5, tracker=tracker)
     to_ned = lambda lat, lon: ((lat - 50.0) * 111_000.0, (lon + 1.0) * 70_000.0)  # noqa: E731
     taken = 0
     for k in range(4):
@@ -136,7 +138,7 @@ def test_ttm_and_tll_of_one_sweep_are_one_observation() -> None:
         assert len(obs) == 2 and all(isinstance(o, TargetObservation) for o in obs)
         taken += sum(feed.update(o, (0.0, 0.0), to_ned) for o in obs)
     assert taken == 4 and feed.duplicates == 4
-    assert feed.imm.counts.accepted == 4
+    assert feed.tracker.counts.accepted == 4
 
 
 def test_track_timeout_is_at_least_three_report_periods() -> None:

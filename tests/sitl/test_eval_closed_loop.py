@@ -38,7 +38,16 @@ def test_series_are_complete_and_consistent(pid_square: RunResult) -> None:
     sc = pid_square.scenario
     n = round(sc.duration_s / sc.dt_s) + 1
     assert tuple(s) == SERIES_KEYS
-    assert all(s[k].shape == (n,) and np.all(np.isfinite(s[k])) for k in SERIES_KEYS)
+    assert all(s[k].shape == (n,) for k in SERIES_KEYS)
+    # The radar's first sweep (t = 0) comes before own ship's first fix and cannot be
+    # placed; the track comes with the second sweep (2.5 s), and the estimate and the
+    # guidance's references are recorded from the first control step after it (3 s).
+    # Every other column is finite from the first row.
+    engaged = s["t_s"] >= 3.0 - 1e-9
+    late = ("est_x_m", "est_y_m", "est_course_rad", "est_speed_mps", "psi_h_rad", "u_h_mps")
+    assert all(np.all(np.isfinite(s[k])) for k in SERIES_KEYS if k not in late)
+    assert all(np.all(np.isfinite(s[k][engaged])) and np.all(np.isnan(s[k][~engaged]))
+               for k in late)
     assert np.allclose(np.diff(s["t_s"]), sc.dt_s)
     from mpc.vessel import load_vessel
 
@@ -46,9 +55,10 @@ def test_series_are_complete_and_consistent(pid_square: RunResult) -> None:
     assert np.all(np.abs(s["delta_rad"]) <= v.rudder_max_rad + 1e-9)
     assert np.all(np.abs(np.diff(s["delta_rad"])) <= v.rudder_rate_max_rad_s * sc.dt_s + 1e-9)
     assert np.all((s["n_rps"] >= v.n_min_rps - 1e-9) & (s["n_rps"] <= v.n_max_rps + 1e-9))
-    assert pid_square.step_ms.size == round(sc.duration_s / sc.control_period_s)
+    # One step a period from the first with a track (3 s): steps 0-2 have none.
+    assert pid_square.step_ms.size == round(sc.duration_s / sc.control_period_s) - 3
     # The target filter's estimate follows the truth (radar at 0.4 Hz).
-    err = np.hypot(s["est_x_m"] - s["tgt_x_m"], s["est_y_m"] - s["tgt_y_m"])
+    err = np.hypot(s["est_x_m"] - s["tgt_x_m"], s["est_y_m"] - s["tgt_y_m"])[engaged]
     assert float(np.median(err)) < 10.0
 
 

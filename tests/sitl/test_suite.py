@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from importlib import resources
 
+import numpy as np
 import pytest
 
 from sitl.scenario import ScenarioError, builtin_suites, load_scenario, suite_scenarios
@@ -61,7 +62,7 @@ def test_the_sparse_radar_drops_its_fixes_in_the_turns() -> None:
     assert all("target track lost" in n for n in a.notes)
     # The 20 s dropout starts at 132 s: the estimate is coasted, so the runs part there.
     k = round(131.0 / sc.dt_s)
-    assert (a.series["est_x_m"][:k] == b.series["est_x_m"][:k]).all()
+    assert np.array_equal(a.series["est_x_m"][:k], b.series["est_x_m"][:k], equal_nan=True)
     assert a.series["est_x_m"][-1] != b.series["est_x_m"][-1]
 
 
