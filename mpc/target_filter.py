@@ -43,6 +43,9 @@ class TargetFilterParams:
     speed_rate_max_mps2: float = 1.0
     gate_misses_before_reset: int = 5
     """Consecutive gated-out fixes after which the filter restarts on the new position."""
+    restart_vel_std_mps: float | None = None
+    """None: a restart starts over with no velocity (speed 0, σ 5 m/s) unless the fix has
+    one. A number: it keeps the last velocity estimate, its σ grown by this (RSS)."""
 
 
 class TargetFilter:
@@ -155,7 +158,14 @@ class TargetFilter:
             self.rejected += 1
             if self._misses >= self.params.gate_misses_before_reset:
                 self.resets += 1
-                self._start(t_s, x_m, y_m, vel)
+                grow = self.params.restart_vel_std_mps
+                if vel is None and grow is not None:
+                    # Keep the last velocity (the fixes say where, not how fast), less sure.
+                    v_var = float(max(p[2, 2], p[3, 3])) + grow**2
+                    self._start(t_s, x_m, y_m, (float(x[2]), float(x[3])))
+                    self._p[2, 2] = self._p[3, 3] = v_var
+                else:
+                    self._start(t_s, x_m, y_m, vel)
                 return True
             return False
         self._misses = 0

@@ -659,6 +659,8 @@ class SingerCounts:
 SINGER_RADAR_FLOOR_M = 5.0
 SINGER_RADAR_RANGE_FRACTION = 0.01
 """The Singer filter's radar fix: σ = max(SINGER_RADAR_FLOOR_M, this × range) per axis."""
+SINGER_RESTART_VEL_STD_MPS = 1.5
+"""A restart of the Singer filter keeps its last velocity, σ grown by this (as the IMM)."""
 SINGER_VELOCITY_KNOWN_MPS = 2.0
 """The Singer filter's track is reported once its velocity's σ is below this (it starts at
 5 m/s on a fix without a velocity; a second fix brings it to ~1-1.5 m/s)."""
@@ -670,9 +672,10 @@ class SingerTracker:
     A radar's range and bearing become a position with σ = max(5 m, 1% of range) on each
     axis, the filter's own radar rule (it does not take the configured σ_r, σ_θ: with the
     polar error's ellipse, 10 m in range, its 0.05 m/s² gates out a 2°/s turn's fixes and
-    restarts); a reported velocity goes in with ``vel_std_mps``. A fix without a velocity
-    starts (or restarts) the filter at speed 0 with a 5 m/s σ: no track is reported until
-    the next fix has made one (`target_track`). The forecast is the Singer model's, with its
+    restarts); a reported velocity goes in with ``vel_std_mps``. A restart keeps the last
+    velocity, its σ grown by `SINGER_RESTART_VEL_STD_MPS`; a first fix without a velocity
+    starts the filter at speed 0 with a 5 m/s σ, and no track is reported until the next
+    fix has made one (`target_track`). The forecast is the Singer model's, with its
     covariance. It has no coasting flag of its own: `TargetFeed` sets it from the report
     interval."""
 
@@ -747,7 +750,8 @@ def singer_params(source: str, noise: SourceNoise, period_s: float) -> TargetFil
     # failsafe's timeout would call it lost: within half of it.
     misses = max(2, min(5, int(0.5 * track_timeout_s(period_s) / period_s)))
     return TargetFilterParams(pos_std_m=noise.position_std_m, vel_std_mps=vel,
-                              gate_misses_before_reset=misses)
+                              gate_misses_before_reset=misses,
+                              restart_vel_std_mps=SINGER_RESTART_VEL_STD_MPS)
 
 
 # ---- one target's reports → measurements → the IMM -----------------------------------------
