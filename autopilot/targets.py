@@ -7,8 +7,8 @@ source: AIS by MMSI, radar by TTM target number, MAVLink by system id; an id of 
 first one seen, forgotten after ``lose_after_s`` of silence (as ArduPilot's FOLL_SYSID). Other
 ids are ignored for control but kept in a small table of contacts for telemetry. The chosen
 target's reports go to `mpc.tracker.TargetFeed` (one measurement per fix, the source's
-measurement model, the IMM tracker): the same feed `sitl run` uses, so the evaluator and the
-daemon track the same way.
+measurement model, the tracker of `[target] tracker`): the same feed `sitl run` uses, so
+the evaluator and the daemon track the same way.
 """
 
 from __future__ import annotations
@@ -87,7 +87,8 @@ class TargetTracker:
         to_ned: ToNed | None = None,
         to_geodetic: ToGeodetic | None = None,
     ) -> None:
-        """Track the configured source with its noise; ``filter_params`` tunes the IMM."""
+        """Track the configured source with its noise; ``filter_params`` tunes the IMM (when
+        ``[target] tracker`` is "imm")."""
         self.cfg = target_cfg
         self.source = target_cfg.source
         self.lose_after_s = lose_after_s

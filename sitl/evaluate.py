@@ -6,7 +6,7 @@ mpc.actuators.step_actuators. It steps at the scenario's dt_s; the controller ru
 control_period_s on noisy own-ship data (GNSS-like) and on the target's track. The target
 path is the daemon's: `sitl.devices.target.TargetSim` encodes each report as the real source
 does (AIS, TTM + TLL, MAVLink), the driver's decoder reads it back, and `mpc.tracker.
-TargetFeed` makes one measurement per fix for the IMM tracker, with the source noise
+TargetFeed` makes one measurement per fix for the scenario's tracker, with the source noise
 `autopilot sim` writes into the daemon's config. The scenario's target faults are applied;
 a fault the evaluator cannot simulate refuses the file (`simulated_faults`). All randomness
 comes from one SeedSequence, spawned as sitl.world.World spawns it, so a seed gives the same
