@@ -40,6 +40,7 @@ from drivers.messages import (
 from mpc.bompc import Bompc, BompcParams
 from mpc.controllers import build_controller
 from mpc.guidance import GuidanceParams, Zone
+from mpc.tracker import track_timeout_s
 from mpc.types import Controller, OwnShip, Setpoint, StepStatus, TargetTrack
 from mpc.vessel import Vessel
 
@@ -55,6 +56,7 @@ FEEDBACK_DISAGREE_S = 3.0
 """The board's measured n/δ may lag the setpoint; disagreeing longer than this is a fault."""
 PREARM_REPEAT_S = 30.0
 """A standing pre-arm problem (a corrupt params file) is re-announced this often, disarmed."""
+
 
 
 @dataclass(frozen=True, slots=True)
@@ -186,15 +188,21 @@ class VehicleCore:
         for name, value in consumer_fields("navigation", values).items():
             setattr(self.nav, name, value)
         tracker = consumer_fields("tracker", values)
-        self.tracker.lose_after_s = tracker["lose_after_s"]
+        self.tracker.lose_after_s = self.target_timeout_s(tracker["lose_after_s"])
         if self.tracker.source == "mavlink":  # FOLL_SYSID names a MAVLink system
             wanted = normalise_id(tracker["follow_sysid"])
             if wanted != self.tracker.follow_id:
                 self.tracker.set_follow_id(wanted)
 
+    def target_timeout_s(self, fs_tgt_tmo_s: float) -> float:
+        """The Target failsafe's timeout: FS_TGT_TMO, but never under TRACK_TIMEOUT_PERIODS
+        (3) of the source's report interval (a 0.2 Hz radar: 15 s, whatever FS_TGT_TMO says)."""
+        return track_timeout_s(self.tracker.period_s, fs_tgt_tmo_s)
+
     def settings(self) -> Settings:
-        """The failsafe settings from the FS_* parameters."""
-        return Settings(**consumer_fields("failsafe", self.params.snapshot(), Settings))
+        """The failsafe settings from the FS_* parameters (the Target timeout ≥ 3 periods)."""
+        s = Settings(**consumer_fields("failsafe", self.params.snapshot(), Settings))
+        return replace(s, target_timeout_s=self.target_timeout_s(s.target_timeout_s))
 
     # ---- inputs (called by the daemon's I/O tasks) -------------------------------------------
     def on_gnss(self, msg: Any) -> None:

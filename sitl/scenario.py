@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from mpc.guidance import GuidanceParams, Zone
+from mpc.types import TRACKERS
 
 TARGET_SOURCE_KINDS = ("ais", "radar", "mavlink")
 """Where target fixes come from; each kind has its own default rate, noise and velocity."""
@@ -131,8 +132,12 @@ class TargetSourceSpec:
     bearing_sigma_rad: float = 0.0
     reports_velocity: bool = False
     velocity_sigma_mps: float = 0.0
-    warmup_s: float = 30.0
-    """Fixes start this long before t = 0, so the track is established when control starts."""
+    schedule: str = "fixed"
+    """When reports come: ``fixed`` (every 1 / rate_hz) or ``ais-class-a`` (ITU-R M.1371
+    Class A intervals by speed and turn, sitl.target.ais_class_a_interval_s)."""
+    tracker: str = "singer"
+    """The daemon's target tracker for this source (`mpc.tracker.TRACKERS`): its config
+    ``[target] tracker``, and the evaluator's."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -479,8 +484,11 @@ def _zone(t: _Table) -> Zone:
     return Zone(d1_m=d1, d2_m=d2, d_t_m_per_rad=d_t)
 
 
+TARGET_SCHEDULES = ("fixed", "ais-class-a")
+
 _SOURCE_DEFAULTS: dict[str, dict[str, float | bool]] = {
-    # AIS class A underway at 14-23 kn reports every 6 s; SOG/COG come with each report.
+    # AIS: on the Class A schedule unless a rate_hz is given (then every 1 / rate_hz);
+    # SOG/COG come with each report.
     "ais": {"rate_hz": 1.0 / 6.0, "position_sigma_m": 5.0, "range_sigma_m": 0.0,
             "bearing_sigma_deg": 0.0, "reports_velocity": True, "velocity_sigma_mps": 0.1},
     # A navigation radar's scan is 2.5 s; its error is polar (range and bearing).
@@ -504,7 +512,10 @@ def _target_source(t: _Table) -> TargetSourceSpec:
                                                 lo=0.0, hi=45.0)),
         reports_velocity=t.boolean("reports_velocity", d["reports_velocity"]),
         velocity_sigma_mps=t.number("velocity_sigma_mps", d["velocity_sigma_mps"], lo=0.0),
-        warmup_s=t.number("warmup_s", 30.0, lo=0.0, hi=3600.0),
+        # AIS without a rate_hz reports on the Class A schedule; a rate_hz given is fixed.
+        schedule=t.string("schedule", "ais-class-a" if kind == "ais" and "rate_hz" not in
+                          t.data else "fixed", choices=TARGET_SCHEDULES),
+        tracker=t.string("tracker", "singer", choices=TRACKERS),
     )
     t.done()
     return spec
