@@ -3,11 +3,15 @@
 For each scenario and seed, the scenario's target sensor (sitl.target.TargetSensor: its
 rate and noise; radar polar about own ship) observes the scenario's target track; own ship
 follows the target's own path ``start.range_m`` behind it (as a tracker keeping station
-astern). Reports inside the scenario's ``target_silent`` faults are dropped. Two trackers
+astern). Reports inside the scenario's ``target_silent`` faults are dropped. Three trackers
 take the same reports:
 
 - ``old``: the single-model Singer filter (mpc.target_filter.TargetFilter) with the
-  evaluator's former noise model, forecast by Eq. 4 (mpc.target_filter.predict_target);
+  evaluator's former noise model, forecast by Eq. 4 (mpc.target_filter.predict_target): the
+  filter before the tracker work, the baseline;
+- ``singer``: the same filter as the daemon runs it by default (mpc.tracker.SingerTracker
+  with mpc.tracker.singer_params: its radar rule, a restart keeps the velocity, restarts
+  within half the Target timeout), forecast by its own model;
 - ``imm``: mpc.tracker (CV + CT IMM, polar radar model), forecast by its own models.
 
 At every second from ``SKIP_S`` on it records the position error of the forecast 1, 5, 10
@@ -25,6 +29,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -33,7 +38,15 @@ from numpy.typing import NDArray
 from scipy.stats import chi2
 
 from mpc.target_filter import TargetFilter, TargetFilterParams, predict_target
-from mpc.tracker import ImmTracker, Measurement, SourceNoise, TrackerParams, ais_sog_cog_cov
+from mpc.tracker import (
+    ImmTracker,
+    Measurement,
+    SingerTracker,
+    SourceNoise,
+    TrackerParams,
+    ais_sog_cog_cov,
+    singer_params,
+)
 from sitl.scenario import Scenario, load_scenario
 from sitl.target import TargetSensor, TargetTrajectory
 
@@ -71,7 +84,9 @@ class Score:
         """(mean NEES, band low, band high, share of epochs in the band) over M seeds."""
         m = len(self.nees)
         arr = np.vstack(self.nees)
-        avg = np.nanmean(arr, axis=0)
+        with warnings.catch_warnings():  # an epoch with no track on any seed is NaN
+            warnings.simplefilter("ignore", RuntimeWarning)
+            avg = np.nanmean(arr, axis=0)
         lo, hi = chi2.ppf(0.025, 4 * m) / m, chi2.ppf(0.975, 4 * m) / m
         ok = np.isfinite(avg)
         inside = float(np.mean((avg[ok] >= lo) & (avg[ok] <= hi))) if ok.any() else math.nan
@@ -91,9 +106,10 @@ def _own_xy(traj: TargetTrajectory, t: float, behind_m: float) -> tuple[float, f
 
 
 def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
-            params: TrackerParams | None = None, *, forecasts: bool = True) -> None:
-    """One seed of one scenario: both trackers on the same reports (``forecasts`` False:
-    NEES, restarts and losses only)."""
+            params: TrackerParams | None = None, *, forecasts: bool = True,
+            singer: Score | None = None) -> None:
+    """One seed of one scenario: the trackers on the same reports (``forecasts`` False:
+    NEES, restarts and losses only; ``singer`` None: the old filter and the IMM only)."""
     spec = sc.target_source
     traj = TargetTrajectory(sc.target, sc.duration_s + max(HORIZONS_S) + 60.0)
     rng = np.random.default_rng(seed)
@@ -108,8 +124,11 @@ def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
         pos_std_m=max(math.hypot(spec.position_sigma_m, spec.range_sigma_m), 0.01),
         vel_std_mps=max(spec.velocity_sigma_mps, 0.01)))
     f_imm = ImmTracker(params)
+    f_sng = SingerTracker(singer_params(spec.kind, noise, sensor.period_s))
+    sng_restarts = 0
     nees_old: list[float] = []
     nees_imm: list[float] = []
+    nees_sng: list[float] = []
     last_resets = 0
     last_restarts = 0
     t_end = sc.duration_s
@@ -121,7 +140,10 @@ def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
             ox, oy = _own_xy(traj, t_fix, behind)
             fix = sensor.observe(t_fix, ox, oy)
             _feed_old(f_old, fix, spec, ox, oy)
-            f_imm.update(_measurement(fix, spec, noise, ox, oy))
+            meas = _measurement(fix, spec, noise, ox, oy)
+            f_imm.update(meas)
+            if singer is not None:
+                f_sng.update(meas)
         if f_old.resets > last_resets:
             old.restarts += f_old.resets - last_resets
             last_resets = f_old.resets
@@ -134,6 +156,12 @@ def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
             est = f_imm.estimate(t)
             if est is not None and est.speed_mps < 0.5:
                 imm.zero_speed_restarts += 1
+        if singer is not None and f_sng.counts.restarts > sng_restarts:
+            singer.restarts += f_sng.counts.restarts - sng_restarts
+            sng_restarts = f_sng.counts.restarts
+            tr_s = f_sng.target_track(t)
+            if tr_s is not None and tr_s.speed_mps < 0.5:
+                singer.zero_speed_restarts += 1
         if t < SKIP_S or t + max(HORIZONS_S) > t_end + max(HORIZONS_S):
             continue
         truth = traj.state(t)
@@ -156,6 +184,26 @@ def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
             x_o, p_o = f_old._predict(max(0.0, t - f_old.last_update_s))
             d = tv - x_o[:4]
             nees_old.append(float(d @ np.linalg.solve(p_o[:4, :4], d)))
+        # singer, as the daemon runs it
+        if singer is not None:
+            tr_s = f_sng.target_track(t)
+            fc_s = f_sng.forecast(t, max(HORIZONS_S), 1.0) if forecasts else None
+            if tr_s is None:
+                nees_sng.append(math.nan)
+                singer.lost_s += 0.0 if in_drop else 1.0
+            else:
+                for h in future:
+                    assert fc_s is not None
+                    singer.err[h].append(math.hypot(fc_s.x_m[h] - future[h].x_m,
+                                                    fc_s.y_m[h] - future[h].y_m))
+                    if h == 10 and not in_drop:
+                        singer.err_clear.append(singer.err[h][-1])
+                x_s, p_s = f_sng.filter.state_at(t)
+                d = tv - x_s[:4]
+                nees_sng.append(float(d @ np.linalg.solve(p_s[:4, :4], d)))
+                coasting = t - f_sng.last_update_s > 1.5 * sensor.period_s
+                if coasting and not in_drop:
+                    singer.lost_s += 1.0
         # imm
         est = f_imm.estimate(t)
         fc = f_imm.forecast(t, max(HORIZONS_S), 1.0) if forecasts else None
@@ -175,6 +223,8 @@ def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
                 imm.lost_s += 1.0
     old.nees.append(np.array(nees_old))
     imm.nees.append(np.array(nees_imm))
+    if singer is not None:
+        singer.nees.append(np.array(nees_sng))
 
 
 def _feed_old(f: TargetFilter, fix: object, spec: object, ox: float, oy: float) -> None:
@@ -222,16 +272,27 @@ def score(name: str, seeds: int | Sequence[int],
     return old, imm
 
 
-def _rows(name: str, old: Score, imm: Score, n_seeds: int) -> list[str]:
+def score3(name: str, seeds: int | Sequence[int],
+           params: TrackerParams | None = None) -> tuple[Score, Score, Score]:
+    """The old filter, the Singer filter as the daemon runs it, and the IMM."""
+    sc = load_scenario(name)
+    old, singer, imm = Score(), Score(), Score()
+    for seed in (range(seeds) if isinstance(seeds, int) else seeds):
+        run_one(sc, seed, old, imm, params, singer=singer)
+    return old, singer, imm
+
+
+def _rows(name: str, old: Score, singer: Score, imm: Score, n_seeds: int) -> list[str]:
     lines = []
-    for label, s in (("old", old), ("imm", imm)):
+    for label, s in (("old", old), ("singer", singer), ("imm", imm)):
         mean, lo, hi, inside = s.nees_summary()
         row = [name, label, *(f"{s.rms(h):.1f}" for h in HORIZONS_S), f"{s.rms_clear():.1f}",
                f"{mean:.2f}", f"{lo:.2f}-{hi:.2f}", f"{inside:.2f}", str(s.restarts),
                str(s.zero_speed_restarts), f"{s.lost_s / n_seeds:.0f}"]
         lines.append("  ".join(f"{c:>12}" for c in row))
-    lines.append(f"{'':>12}  10 s-ahead RMS imm/old = {imm.rms(10) / old.rms(10):.2f} "
-                 f"(outside dropouts {imm.rms_clear() / old.rms_clear():.2f})")
+    for label, s in (("singer", singer), ("imm", imm)):
+        lines.append(f"{'':>12}  10 s-ahead RMS {label}/old = {s.rms(10) / old.rms(10):.2f} "
+                     f"(outside dropouts {s.rms_clear() / old.rms_clear():.2f})")
     return lines
 
 
@@ -253,8 +314,8 @@ def main(argv: Sequence[str] | None = None) -> int:
               "rms10s_clr: forecasts made outside dropouts")
         print("  ".join(f"{h:>12}" for h in head))
         for name in names:
-            old, imm = score(name, seeds)
-            print("\n".join(_rows(name, old, imm, len(seeds))))
+            old, singer, imm = score3(name, seeds)
+            print("\n".join(_rows(name, old, singer, imm, len(seeds))), flush=True)
     return 0
 
 
