@@ -4,8 +4,8 @@
 MMG origin, midship, which is also the origin of the daemon's antenna offsets) in NED
 metres on a tangent plane at a geodetic ``origin``, and the actuators' *actual* propeller
 speed and rudder angle, which the STM32 board emulator moves (it is the board's
-``plant_actuators``). ``step(dt)`` integrates the MMG model (mpc.integrate.rk4_step) with
-those actual values held over the step.
+``plant_actuators``). ``step(dt)`` integrates the MMG model with those actual values held
+over the step: mpc.integrate.rk4_step's RK4, compiled (mpc.mmg_compiled, the same floats).
 
 Devices sample the plant between steps: `state_at(t)` carries the last step's state to
 ``t`` along its velocity and yaw rate (|t − t_step| ≤ one step), and `antenna(xy, t)` gives
@@ -23,8 +23,9 @@ from numpy.typing import NDArray
 
 from drivers.geodesy import TangentPlane
 from mpc.environment import CALM, Environment
-from mpc.integrate import IntegrationStepError, rk4_step
+from mpc.integrate import IntegrationStepError
 from mpc.mmg import propeller_thrust_torque
+from mpc.mmg_compiled import CompiledMmg
 from mpc.vessel import Vessel, VesselFileError, load_vessel
 from sitl.scenario import Scenario, ScenarioError, perturb_vessel, resolve_vessel_path
 from sitl.target import TargetTrajectory
@@ -124,6 +125,7 @@ class Plant:
         self._plane = TangentPlane(*self.origin)
         self.t_s = float(t0_s)
         """Simulation time of ``state``."""
+        self._mmg: CompiledMmg | None = None
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, trajectory: TargetTrajectory | None = None, *,
@@ -139,9 +141,12 @@ class Plant:
 
     def step(self, dt_s: float) -> None:
         """Advance ``dt_s`` with the actual n and δ held (RK4 on the MMG model)."""
-        new = np.asarray(rk4_step(self.state, self.n_rps, self.delta_rad, dt_s, self.vessel,
-                                  self.env), dtype=float)
-        if not all(map(math.isfinite, new.tolist())):
+        mmg = self._mmg
+        if mmg is None or mmg.vessel is not self.vessel or mmg.env is not self.env:
+            self._mmg = mmg = CompiledMmg(self.vessel, self.env)
+        out = mmg.rk4_step(tuple(self.state.tolist()), self.n_rps, self.delta_rad, dt_s)
+        new = np.array(out)
+        if not all(map(math.isfinite, out)):
             raise IntegrationStepError(
                 f"plant state diverged at t = {self.t_s + dt_s:g} s (vessel "
                 f"{self.vessel.name!r}, dt_s = {dt_s:g} s)")
