@@ -9,8 +9,10 @@ the interpreted step's floats to the bit. Python's ``max(a, b)`` / ``min(a, b)``
 out as the comparisons they make. ``tests/mpc/test_mmg_compiled.py`` holds the two equal.
 
 `CompiledMmg` packs one vessel's constants (``mpc.mmg.model_constants``) and one
-environment's wind and current into float arrays once; its ``rk4_step`` is then a single
-compiled call (about 2 µs, against ~40 µs interpreted).
+environment's wind and current into float arrays once; its ``rk4_step`` (the plant's step)
+``derivs`` (the steady-running tables' bisections) and ``thrust_torque`` (the plant's shaft
+power) are then single compiled calls (about 2 µs and 1 µs, against ~40 µs and ~10 µs
+interpreted).
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ __all__ = ["CompiledMmg"]
  _NV, _NR, _NVVV, _NVVR, _NVRR, _NRRR,
  _DP, _NPROP, _OMTP, _WP0, _XP, _K0, _K1, _K2, _AST, _JMAX, _RD4, _SLIPK,
  _ETA, _EPS, _KAPPA, _LR, _GM, _GP, _FNK, _OMTR, _OPAH, _XRAH, _UFL,
- _HAS_CUR, _CN, _CE, _WN, _WE, _NCONST) = range(55)
+ _HAS_CUR, _CN, _CE, _WN, _WE, _HAS_KQ, _Q0, _Q1, _Q2, _RD5, _NCONST) = range(60)
 
 _STEP_RAD = math.radians(10.0)
 """Spacing of the wind table's nodes (mpc.environment._STEP_RAD)."""
@@ -57,6 +59,32 @@ def _curve(c, u_in, n_abs, scale):
     """mmg._curve with the K_T coefficients."""
     jn = _py_min(_py_max(u_in / c[_DP], 0.0), c[_JMAX] * n_abs)
     return scale * (c[_K0] * n_abs * n_abs + c[_K1] * n_abs * jn + c[_K2] * jn * jn)
+
+
+@njit(cache=True, inline="always")
+def _curve_q(c, u_in, n_abs):
+    """mmg._curve with the K_Q coefficients."""
+    jn = _py_min(_py_max(u_in / c[_DP], 0.0), c[_JMAX] * n_abs)
+    return c[_RD5] * (c[_Q0] * n_abs * n_abs + c[_Q1] * n_abs * jn + c[_Q2] * jn * jn)
+
+
+@njit(cache=True)
+def _thrust_torque(c, u, v, r, n):
+    """mmg.propeller_thrust_torque on floats: (total thrust, total torque; nan without K_Q)."""
+    U_eff = _py_max(math.sqrt(u * u + v * v), c[_UFL])
+    beta = math.asin(-v / U_eff)
+    beta_p = beta - c[_XP] * r * c[_L] / U_eff
+    u_p = (1.0 - c[_WP0] * math.exp(-4.0 * beta_p * beta_p)) * u
+    if n >= 0.0:
+        one = _py_max(_curve(c, u_p, n, c[_RD4]), 0.0)
+    else:
+        one = -c[_AST] * _py_max(_curve(c, -u_p, -n, c[_RD4]), 0.0)
+    thrust = c[_NPROP] * one
+    if c[_HAS_KQ] == 0.0:
+        return thrust, math.nan
+    ahead = _curve_q(c, u_p, _py_max(n, 0.0))
+    astern = _curve_q(c, -u_p, _py_max(-n, 0.0))
+    return thrust, c[_NPROP] * (ahead - c[_AST] * astern)
 
 
 @njit(cache=True)
@@ -195,6 +223,7 @@ def _pack(vessel: Vessel, env: Environment) -> NDArray[np.float64]:
         p[[_CN, _CE]] = env.current_ne_mps()
     if env.wind_speed_mps != 0.0:
         p[[_WN, _WE]] = env.wind_ne_mps()
+    p[[_HAS_KQ, _Q0, _Q1, _Q2, _RD5]] = (1.0 if c.has_kq else 0.0), c.q0, c.q1, c.q2, c.rho_d5
     return p
 
 
@@ -209,6 +238,27 @@ class CompiledMmg:
         self._kx = np.array(table.kx, dtype=float)
         self._ky = np.array(table.ky, dtype=float)
         self._kn = np.array(table.kn, dtype=float)
+
+    @classmethod
+    def calm(cls, vessel: Vessel) -> CompiledMmg:
+        """The vessel in calm water (cached on the frozen instance outside its fields)."""
+        cached = vessel.__dict__.get("_compiled_mmg_calm")
+        if cached is None:
+            cached = cls(vessel, Environment())
+            object.__setattr__(vessel, "_compiled_mmg_calm", cached)
+        return cached  # type: ignore[no-any-return]
+
+    def derivs(self, u: float, v: float, r: float, psi: float, n_rps: float,
+               delta_rad: float) -> tuple[float, float, float, float, float, float]:
+        """(u̇, v̇, ṙ, ẋ, ẏ, ψ̇): mpc.mmg.derivs_tuple."""
+        return _derivs(self._c, self._kx, self._ky, self._kn, float(u), float(v), float(r),
+                       float(psi), float(n_rps), float(delta_rad))  # type: ignore[no-any-return]
+
+    def thrust_torque(self, u: float, v: float, r: float,
+                      n_rps: float) -> tuple[float, float | None]:
+        """mpc.mmg.propeller_thrust_torque on floats (velocities through the water)."""
+        thrust, torque = _thrust_torque(self._c, float(u), float(v), float(r), float(n_rps))
+        return thrust, (torque if self._c[_HAS_KQ] != 0.0 else None)
 
     def rk4_step(self, state: tuple[float, ...], n_rps: float, delta_rad: float,
                  dt_s: float) -> tuple[float, float, float, float, float, float]:

@@ -12,16 +12,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from mpc.environment import Environment
-from mpc.mmg import derivatives
+from mpc.mmg_compiled import CompiledMmg
 from mpc.vessel import Vessel
-
-_CALM = Environment()
 
 
 def _udot(vessel: Vessel, u: float, n: float) -> float:
-    state = np.array([u, 0.0, 0.0, 0.0, 0.0, 0.0])
-    return float(derivatives(state, n, 0.0, vessel, _CALM)[0])
+    """Surge acceleration running straight in calm water (mpc.mmg's, compiled)."""
+    return CompiledMmg.calm(vessel).derivs(u, 0.0, 0.0, 0.0, n, 0.0)[0]
 
 
 def _bisect(f: object, lo: float, hi: float, iters: int = 50) -> float:

@@ -90,14 +90,17 @@ def scenario_environment(scenario: Scenario) -> Environment:
     return Environment(e.wind_speed_mps, e.wind_from_rad, e.current_speed_mps, e.current_to_rad)
 
 
-def shaft_power_w(vessel: Vessel, env: Environment, state: NDArray[np.float64], n: float) -> float:
-    """Shaft power 2π n Q (all propellers) if K_Q is known, else thrust × speed through water."""
+def shaft_power_w(vessel: Vessel, env: Environment, state: NDArray[np.float64], n: float,
+                  model: CompiledMmg | None = None) -> float:
+    """Shaft power 2π n Q (all propellers) if K_Q is known, else thrust × speed through water
+    (``model``: the same propeller model compiled, for this vessel)."""
     u, v, r, psi = float(state[0]), float(state[1]), float(state[2]), float(state[5])
     if env.current_speed_mps != 0.0:  # the propeller works on the velocity through the water
         cn, ce = env.current_ne_mps()
         u -= cn * math.cos(psi) + ce * math.sin(psi)
         v -= -cn * math.sin(psi) + ce * math.cos(psi)
-    thrust, torque = propeller_thrust_torque(u, v, r, n, vessel)
+    thrust, torque = (propeller_thrust_torque(u, v, r, n, vessel) if model is None
+                      else model.thrust_torque(u, v, r, n))
     if torque is not None:
         return 2.0 * math.pi * n * float(torque)
     return float(thrust) * max(u, 0.0)
@@ -141,10 +144,7 @@ class Plant:
 
     def step(self, dt_s: float) -> None:
         """Advance ``dt_s`` with the actual n and δ held (RK4 on the MMG model)."""
-        mmg = self._mmg
-        if mmg is None or mmg.vessel is not self.vessel or mmg.env is not self.env:
-            self._mmg = mmg = CompiledMmg(self.vessel, self.env)
-        out = mmg.rk4_step(tuple(self.state.tolist()), self.n_rps, self.delta_rad, dt_s)
+        out = self._model().rk4_step(tuple(self.state.tolist()), self.n_rps, self.delta_rad, dt_s)
         new = np.array(out)
         if not all(map(math.isfinite, out)):
             raise IntegrationStepError(
@@ -154,8 +154,16 @@ class Plant:
         self.t_s += dt_s
 
     def shaft_power_w(self) -> float:
-        """Shaft power now (the evaluator's definition, for the energy metric)."""
-        return shaft_power_w(self.vessel, self.env, self.state, self.n_rps)
+        """Shaft power now (the evaluator's definition, for the energy metric): the module's
+        shaft_power_w, with the compiled propeller model (the same floats)."""
+        return shaft_power_w(self.vessel, self.env, self.state, self.n_rps, self._model())
+
+    def _model(self) -> CompiledMmg:
+        """The compiled model of this vessel in this environment (rebuilt if either changed)."""
+        mmg = self._mmg
+        if mmg is None or mmg.vessel is not self.vessel or mmg.env is not self.env:
+            self._mmg = mmg = CompiledMmg(self.vessel, self.env)
+        return mmg
 
     # ---- sampling ----------------------------------------------------------------------
 

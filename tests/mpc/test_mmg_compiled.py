@@ -7,6 +7,7 @@ import pytest
 
 from mpc.environment import CALM, Environment
 from mpc.integrate import rk4_step
+from mpc.mmg import derivs_tuple, propeller_thrust_torque
 from mpc.mmg_compiled import CompiledMmg
 from mpc.vessel import load_vessel
 
@@ -35,6 +36,10 @@ def test_compiled_step_equals_interpreted_step_bit_for_bit(name: str, env: Envir
         dt = float(rng.choice([0.05, 0.1, 0.2]))
         want = tuple(rk4_step(np.array(state), n, delta, dt, vessel, env).tolist())
         assert mmg.rk4_step(state, n, delta, dt) == want, (state, n, delta, dt)
+        u, v, r, _, _, psi = state
+        assert mmg.derivs(u, v, r, psi, n, delta) == derivs_tuple(u, v, r, psi, n, delta,
+                                                                 vessel, env)
+        assert mmg.thrust_torque(u, v, r, n) == propeller_thrust_torque(u, v, r, n, vessel)
 
 
 def test_compiled_step_keeps_a_diverged_state_non_finite() -> None:
