@@ -96,13 +96,62 @@ def _lat_lon(lat_dm: str, lat_dir: str, lon_dm: str, lon_dir: str) -> tuple[floa
     return lat, lon
 
 
+class _FieldReader:
+    """Named fields of one pynmea2 sentence class, read as its attribute access reads them.
+
+    ``NMEASentence.__getattr__`` looks the name up in the class's field table on every
+    access (after Python's own lookup has failed); this does the lookup once, then for each
+    field does what it does: the raw text, or for a typed field None when empty, the type
+    applied to the text, and the text itself where the type refuses it.
+    """
+
+    __slots__ = ("_spec",)
+
+    def __init__(self, cls: type[pynmea2.NMEASentence], *names: str) -> None:
+        spec = []
+        for name in names:
+            i = cls.name_to_idx[name]
+            field = cls.fields[i]
+            spec.append((i, field[2] if len(field) >= 3 else None))
+        self._spec = tuple(spec)
+
+    def __call__(self, sentence: pynmea2.NMEASentence) -> list[object]:
+        """The fields' values, in the order named."""
+        data = sentence.data
+        size = len(data)
+        out: list[object] = []
+        for i, kind in self._spec:
+            v: object = data[i] if i < size else ""
+            if kind is not None:
+                if v == "":
+                    v = None
+                else:
+                    try:  # noqa: SIM105 (contextlib.suppress costs a context per field)
+                        v = kind(v)
+                    except Exception:  # pynmea2 hands back the text (a bare except there)
+                        pass
+            out.append(v)
+        return out
+
+
+_GGA_FIELDS = _FieldReader(pynmea2.GGA, "gps_qual", "lat", "lat_dir", "lon", "lon_dir",
+                           "horizontal_dil", "num_sats", "altitude", "timestamp")
+_RMC_FIELDS = _FieldReader(pynmea2.RMC, "status", "mode_indicator", "lat", "lat_dir", "lon",
+                           "lon_dir", "spd_over_grnd", "true_course")
+_VTG_FIELDS = _FieldReader(pynmea2.VTG, "faa_mode", "spd_over_grnd_kmph", "spd_over_grnd_kts",
+                           "true_track")
+_HDT_FIELDS = _FieldReader(pynmea2.HDT, "heading", "hdg_true")
+_GST_FIELDS = _FieldReader(pynmea2.GST, "std_dev_latitude", "std_dev_longitude",
+                           "std_dev_altitude")
+
+
 def _decode_gga(s: pynmea2.GGA, t: float, receiver: str) -> list[GnssMessage]:
     """GGA → GnssPosition when the receiver has a fix."""
-    quality = GGA_QUALITY.get(as_int(s.gps_qual, "gps_qual"))
+    qual, lat_dm, lat_dir, lon_dm, lon_dir, hdil, sats, altitude, stamp = _GGA_FIELDS(s)
+    quality = GGA_QUALITY.get(as_int(qual, "gps_qual"))
     if quality is None:
         return []
-    lat, lon = lat_lon_deg(s)
-    hdil, sats = s.horizontal_dil, s.num_sats
+    lat, lon = _lat_lon(lat_dm, lat_dir, lon_dm, lon_dir)  # type: ignore[arg-type]
     hdop = as_float(hdil, "hdop") if hdil else None
     return [
         GnssPosition(
@@ -110,11 +159,11 @@ def _decode_gga(s: pynmea2.GGA, t: float, receiver: str) -> list[GnssMessage]:
             receiver=receiver,
             lat_deg=lat,
             lon_deg=lon,
-            alt_m=as_float(s.altitude, "altitude"),
+            alt_m=as_float(altitude, "altitude"),
             quality=quality,
             num_sats=as_int(sats, "num_sats") if sats else 0,
             hdop=hdop,
-            fix_time_s=fix_time_of_day(s.timestamp),
+            fix_time_s=fix_time_of_day(stamp),
         )
     ]
 
@@ -135,35 +184,34 @@ def _decode_rmc(s: pynmea2.RMC, t: float, receiver: str) -> list[GnssMessage]:
     The position is still checked: an absurd field (latitude 400°) means the receiver's
     output cannot be trusted, so the whole sentence is refused, its velocity with it.
     """
-    if s.status != "A" or s.mode_indicator == "N":
+    status, mode, lat, lat_dir, lon, lon_dir, sog, course = _RMC_FIELDS(s)
+    if status != "A" or mode == "N":
         return []
-    lat, lat_dir, lon, lon_dir = s.lat, s.lat_dir, s.lon, s.lon_dir
     if lat or lon or lat_dir or lon_dir:
-        _lat_lon(lat, lat_dir, lon, lon_dir)
-    sog = s.spd_over_grnd
+        _lat_lon(lat, lat_dir, lon, lon_dir)  # type: ignore[arg-type]
     if sog is None:
         return []
     speed = as_float(sog, "spd_over_grnd") * KNOT_MPS
-    return _velocity(t, receiver, speed, s.true_course)
+    return _velocity(t, receiver, speed, course)
 
 
 def _decode_vtg(s: pynmea2.VTG, t: float, receiver: str) -> list[GnssMessage]:
     """VTG → GnssVelocity unless the mode says the data are not valid."""
-    if s.faa_mode == "N":
+    mode, kmph, kts, track = _VTG_FIELDS(s)
+    if mode == "N":
         return []
-    kmph = s.spd_over_grnd_kmph
     if kmph is not None:
         speed: float | None = as_float(kmph, "speed_kmph") / 3.6
-    elif (kts := s.spd_over_grnd_kts) is not None:
+    elif kts is not None:
         speed = as_float(kts, "speed_kts") * KNOT_MPS
     else:
         speed = None
-    return _velocity(t, receiver, speed, s.true_track)
+    return _velocity(t, receiver, speed, track)
 
 
 def _decode_hdt(s: pynmea2.HDT, t: float, receiver: str) -> list[GnssMessage]:
     """HDT → GnssHeading when a heading is present."""
-    heading_deg, ref = s.heading, s.hdg_true
+    heading_deg, ref = _HDT_FIELDS(s)
     if heading_deg is None:
         return []
     if ref not in ("T", ""):
@@ -174,7 +222,7 @@ def _decode_hdt(s: pynmea2.HDT, t: float, receiver: str) -> list[GnssMessage]:
 
 def _decode_gst(s: pynmea2.GST, t: float, receiver: str) -> list[GnssMessage]:
     """GST → GnssAccuracy when all three standard deviations are present."""
-    values = (s.std_dev_latitude, s.std_dev_longitude, s.std_dev_altitude)
+    values = _GST_FIELDS(s)
     if any(v is None for v in values):
         return []
     north, east, alt = (as_float(v, "std_dev") for v in values)

@@ -322,3 +322,33 @@ def test_property_fuzz_mutated_sentences(parts: list[bytes], noise: bytes, at: i
     data = b"".join(parts)
     at = min(at, len(data))
     _assert_sane(NmeaDecoder("bow").feed(data[:at] + noise + data[at:], 1.0))
+
+
+_READER_CASES = [
+    "$GNGGA,120000.20,5046.8740736,N,00118.0740736,W,4,22,0.60,0.012,M,0.000,M,,*66",
+    "$GPGGA,12x000,5046.87,N,00118.07,W,four,,abc,,M,,M,,*00",  # typed fields that refuse
+    "$GPGGA,,,,,,0,,,,,,,,*00",  # empty typed fields
+    "$GNRMC,120000.20,A,5046.8740736,N,00118.0740736,W,13.607,5.73,,,,R*45",
+    "$GPRMC,120000,A,5046.87,N,00118.07,W,1e400,nan*00",  # short: no mode indicator
+    "$GNVTG,5.73,T,,M,13.607,N,25.200,K,R*37",
+    "$GPVTG,x,T,,M,1.5e,N,,K*00",
+    "$GNGST,120000.20,0.021,0.015,0.015,0.0,0.015,0.015,0.022*4B",
+    "$GNGST,120000.20,,,,,inf,-1,*00",
+    "$GNHDT,123.456,T*00",
+    "$GNHDT,,*00",
+]
+
+
+@pytest.mark.parametrize("line", _READER_CASES)
+def test_field_reader_reads_what_pynmea2_attribute_access_reads(line: str) -> None:
+    """Every field of the class, read at once, equals pynmea2's own attribute access."""
+    import pynmea2
+
+    from drivers.nmea import _FieldReader
+
+    sentence = pynmea2.parse(line.split("*")[0], check=False)  # the odd ones carry no sum
+    names = [f[1] for f in type(sentence).fields]
+    got = _FieldReader(type(sentence), *names)(sentence)
+    want = [getattr(sentence, n) for n in names]
+    assert [type(v) for v in got] == [type(v) for v in want]
+    assert [repr(v) for v in got] == [repr(v) for v in want]
