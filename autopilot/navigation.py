@@ -255,6 +255,10 @@ class Navigator:
             self._origin = (float(origin[0]), float(origin[1]), float(origin[2]))
         self._hist_label = ""
         self._hist: deque[tuple[float, float]] = deque()
+        self._hist_version = 0
+        """Bumped on every change of the history: `_fit` keeps its last line until then."""
+        self._fit_memo: tuple[tuple[str, int, float], tuple[float, float, float] | None] = (
+            ("", -1, math.nan), None)
         self.accepted = 0
         """Fixes taken for control."""
         self.rejected_absurd = 0
@@ -630,6 +634,7 @@ class Navigator:
         self._hist.append((h.t_s, psi))
         while self._hist and self._hist[0][0] < h.t_s - self.rate_window_s:
             self._hist.popleft()
+        self._hist_version += 1
 
     def _fit(self, label: str) -> tuple[float, float, float] | None:
         """Least-squares line through the heading history: (t of newest, ψ there, slope r).
@@ -640,6 +645,15 @@ class Navigator:
         """
         if label != self._hist_label or len(self._hist) < 3:
             return None
+        key = (label, self._hist_version, self.rate_window_s)
+        if self._fit_memo[0] == key:
+            return self._fit_memo[1]
+        line = self._fit_line()
+        self._fit_memo = (key, line)
+        return line
+
+    def _fit_line(self) -> tuple[float, float, float] | None:
+        """`_fit` of the history as it is (at least three samples of the label in use)."""
         t_end = self._hist[-1][0]
         if t_end - self._hist[0][0] < 0.25 * self.rate_window_s:
             return None
