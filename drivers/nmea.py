@@ -15,6 +15,7 @@ checksummed ``$...*hh\\r\\n`` bytes, so the simulator speaks exactly what a rece
 from __future__ import annotations
 
 import datetime as dt
+import functools
 import math
 import re
 from collections.abc import Callable
@@ -268,6 +269,7 @@ def format_dm(value_deg: float, deg_digits: int, decimals: int = 7) -> tuple[str
     return text, value_deg < 0
 
 
+@functools.lru_cache(maxsize=4)  # a receiver stamps GGA, RMC and GST of one epoch alike
 def format_time(fix_time_s: float | None) -> str:
     """Format seconds since UTC midnight as NMEA hhmmss.ss ('' for None)."""
     if fix_time_s is None:
@@ -278,11 +280,12 @@ def format_time(fix_time_s: float | None) -> str:
     return f"{hours:02d}{minutes:02d}{rem // 100:02d}.{rem % 100:02d}"
 
 
-def _lat_lon_fields(lat_deg: float, lon_deg: float) -> list[str]:
+@functools.lru_cache(maxsize=4)  # GGA and RMC of one epoch carry the same position
+def _lat_lon_fields(lat_deg: float, lon_deg: float) -> tuple[str, str, str, str]:
     """NMEA lat, N/S, lon, E/W fields."""
     lat, south = format_dm(lat_deg, 2)
     lon, west = format_dm(lon_deg, 3)
-    return [lat, "S" if south else "N", lon, "W" if west else "E"]
+    return lat, "S" if south else "N", lon, "W" if west else "E"
 
 
 def encode_gga(
@@ -299,7 +302,7 @@ def encode_gga(
 ) -> bytes:
     """Encode a GGA sentence; quality NONE gives the empty-position no-fix form."""
     if quality == FixQuality.NONE:
-        position = ["", "", "", ""]
+        position: tuple[str, ...] = ("", "", "", "")
         alt, sep = "", ""
     else:
         position = _lat_lon_fields(lat_deg, lon_deg)
