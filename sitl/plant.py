@@ -4,8 +4,8 @@
 MMG origin, midship, which is also the origin of the daemon's antenna offsets) in NED
 metres on a tangent plane at a geodetic ``origin``, and the actuators' *actual* propeller
 speed and rudder angle, which the STM32 board emulator moves (it is the board's
-``plant_actuators``). ``step(dt)`` integrates the MMG model (mpc.integrate.rk4_step) with
-those actual values held over the step.
+``plant_actuators``). ``step(dt)`` integrates the MMG model with those actual values held
+over the step: mpc.integrate.rk4_step's RK4, compiled (mpc.mmg_compiled, the same floats).
 
 Devices sample the plant between steps: `state_at(t)` carries the last step's state to
 ``t`` along its velocity and yaw rate (|t − t_step| ≤ one step), and `antenna(xy, t)` gives
@@ -23,8 +23,9 @@ from numpy.typing import NDArray
 
 from drivers.geodesy import TangentPlane
 from mpc.environment import CALM, Environment
-from mpc.integrate import IntegrationStepError, rk4_step
+from mpc.integrate import IntegrationStepError
 from mpc.mmg import propeller_thrust_torque
+from mpc.mmg_compiled import CompiledMmg
 from mpc.vessel import Vessel, VesselFileError, load_vessel
 from sitl.scenario import Scenario, ScenarioError, perturb_vessel, resolve_vessel_path
 from sitl.target import TargetTrajectory
@@ -89,14 +90,17 @@ def scenario_environment(scenario: Scenario) -> Environment:
     return Environment(e.wind_speed_mps, e.wind_from_rad, e.current_speed_mps, e.current_to_rad)
 
 
-def shaft_power_w(vessel: Vessel, env: Environment, state: NDArray[np.float64], n: float) -> float:
-    """Shaft power 2π n Q (all propellers) if K_Q is known, else thrust × speed through water."""
+def shaft_power_w(vessel: Vessel, env: Environment, state: NDArray[np.float64], n: float,
+                  model: CompiledMmg | None = None) -> float:
+    """Shaft power 2π n Q (all propellers) if K_Q is known, else thrust × speed through water
+    (``model``: the same propeller model compiled, for this vessel)."""
     u, v, r, psi = float(state[0]), float(state[1]), float(state[2]), float(state[5])
     if env.current_speed_mps != 0.0:  # the propeller works on the velocity through the water
         cn, ce = env.current_ne_mps()
         u -= cn * math.cos(psi) + ce * math.sin(psi)
         v -= -cn * math.sin(psi) + ce * math.cos(psi)
-    thrust, torque = propeller_thrust_torque(u, v, r, n, vessel)
+    thrust, torque = (propeller_thrust_torque(u, v, r, n, vessel) if model is None
+                      else model.thrust_torque(u, v, r, n))
     if torque is not None:
         return 2.0 * math.pi * n * float(torque)
     return float(thrust) * max(u, 0.0)
@@ -124,6 +128,7 @@ class Plant:
         self._plane = TangentPlane(*self.origin)
         self.t_s = float(t0_s)
         """Simulation time of ``state``."""
+        self._mmg: CompiledMmg | None = None
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, trajectory: TargetTrajectory | None = None, *,
@@ -139,9 +144,9 @@ class Plant:
 
     def step(self, dt_s: float) -> None:
         """Advance ``dt_s`` with the actual n and δ held (RK4 on the MMG model)."""
-        new = np.asarray(rk4_step(self.state, self.n_rps, self.delta_rad, dt_s, self.vessel,
-                                  self.env), dtype=float)
-        if not all(map(math.isfinite, new.tolist())):
+        out = self._model().rk4_step(tuple(self.state.tolist()), self.n_rps, self.delta_rad, dt_s)
+        new = np.array(out)
+        if not all(map(math.isfinite, out)):
             raise IntegrationStepError(
                 f"plant state diverged at t = {self.t_s + dt_s:g} s (vessel "
                 f"{self.vessel.name!r}, dt_s = {dt_s:g} s)")
@@ -149,8 +154,16 @@ class Plant:
         self.t_s += dt_s
 
     def shaft_power_w(self) -> float:
-        """Shaft power now (the evaluator's definition, for the energy metric)."""
-        return shaft_power_w(self.vessel, self.env, self.state, self.n_rps)
+        """Shaft power now (the evaluator's definition, for the energy metric): the module's
+        shaft_power_w, with the compiled propeller model (the same floats)."""
+        return shaft_power_w(self.vessel, self.env, self.state, self.n_rps, self._model())
+
+    def _model(self) -> CompiledMmg:
+        """The compiled model of this vessel in this environment (rebuilt if either changed)."""
+        mmg = self._mmg
+        if mmg is None or mmg.vessel is not self.vessel or mmg.env is not self.env:
+            self._mmg = mmg = CompiledMmg(self.vessel, self.env)
+        return mmg
 
     # ---- sampling ----------------------------------------------------------------------
 
