@@ -47,7 +47,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import chi2
 
 from mpc.target_filter import TargetFilter, TargetFilterParams
 from mpc.types import TRACKERS, TargetForecast, TargetTrack
@@ -142,7 +141,8 @@ class TrackerParams:
     @property
     def gate_nis(self) -> float:
         """The gate's threshold on the innovation's NIS (2 degrees of freedom)."""
-        return float(chi2.ppf(self.gate_probability, 2))
+        # The chi-square(2) quantile in closed form: its CDF is 1 − exp(−x/2).
+        return -2.0 * math.log1p(-self.gate_probability)
 
 
 @dataclass(frozen=True, slots=True)
