@@ -29,11 +29,17 @@ from mpc.controllers import build_controller
 from mpc.guidance import in_zone, optimal_distance, stern_angle
 from mpc.tracker import SourceNoise, TargetFeed, track_timeout_s
 from mpc.types import Controller, OwnShip, StepStatus, TargetTrack
-from sitl.devices.gnss import GNSS_LATENCY_S
 from sitl.devices.target import TargetSim
 from sitl.metrics import compute_metrics
 from sitl.plant import Plant, scenario_environment, scenario_vessels, start_state
-from sitl.scenario import FaultSpec, Scenario, ScenarioError, load_scenario, with_overrides
+from sitl.scenario import (
+    GNSS_LATENCY_S,
+    FaultSpec,
+    Scenario,
+    ScenarioError,
+    load_scenario,
+    with_overrides,
+)
 from sitl.target import TargetTrajectory
 
 TRAJECTORY_MARGIN_S = 60.0

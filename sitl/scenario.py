@@ -140,6 +140,11 @@ class TargetSourceSpec:
     ``[target] tracker``, and the evaluator's."""
 
 
+GNSS_LATENCY_S = 0.05
+"""The receivers' default delay from an epoch to its bytes: in `autopilot sim` own ship's
+first navigation fix comes this long after t = 0."""
+
+
 @dataclass(frozen=True, slots=True)
 class GnssSpec:
     """Own-ship navigation noise (dual RTK GNSS: position, heading, velocity) and rate."""

@@ -36,12 +36,12 @@ from drivers.transport import ByteStream, MemoryHub
 from mpc.integrate import check_step
 from sitl.devices.board import Stm32BoardSim
 from sitl.devices.clock import SimClock
-from sitl.devices.gnss import GNSS_LATENCY_S, PROTOCOLS, GnssNoise, GnssReceiverSim
+from sitl.devices.gnss import PROTOCOLS, GnssNoise, GnssReceiverSim
 from sitl.devices.target import DEFAULT_MMSI, DEFAULT_SYSTEM_ID, TargetSim
 from sitl.evaluate import SERIES_KEYS, RunResult, add_geometry
 from sitl.metrics import compute_metrics
 from sitl.plant import Plant
-from sitl.scenario import FaultSpec, Scenario
+from sitl.scenario import GNSS_LATENCY_S, FaultSpec, Scenario
 from sitl.target import TargetTrajectory
 
 __all__ = [

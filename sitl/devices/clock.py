@@ -13,13 +13,17 @@ until the peer closes the stream or a write fails.
 from __future__ import annotations
 
 import asyncio
+import datetime as dt
 import math
 from collections.abc import Awaitable, Callable
 
 from drivers.errors import TransportError
 from drivers.transport import ByteStream
 
-__all__ = ["SimClock", "serve_until_closed"]
+DEFAULT_UTC_START = dt.datetime(2024, 6, 1, 12, 0, 0, tzinfo=dt.UTC)
+"""UTC at simulation time 0 (fix times, RMC date, UBX iTOW)."""
+
+__all__ = ["DEFAULT_UTC_START", "SimClock", "serve_until_closed"]
 
 
 class SimClock:

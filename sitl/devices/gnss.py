@@ -33,16 +33,14 @@ from drivers.messages import FixQuality
 from drivers.nmea import encode_gga, encode_gst, encode_hdt, encode_rmc, encode_vtg
 from drivers.transport import ByteStream
 from drivers.ubx import encode_nav_pvt, encode_nav_relposned
-from sitl.devices.clock import SimClock, serve_until_closed
+from sitl.devices.clock import DEFAULT_UTC_START, SimClock, serve_until_closed
 from sitl.plant import Plant
-from sitl.scenario import GnssSpec
+from sitl.scenario import GNSS_LATENCY_S, GnssSpec
 
-__all__ = ["DEFAULT_UTC_START", "PROTOCOLS", "GnssNoise", "GnssReceiverSim"]
+__all__ = ["PROTOCOLS", "GnssNoise", "GnssReceiverSim"]
 
 PROTOCOLS = ("nmea", "ubx", "auto")
 HEADINGS = ("hdt", "relposned")
-DEFAULT_UTC_START = dt.datetime(2024, 6, 1, 12, 0, 0, tzinfo=dt.UTC)
-"""UTC at simulation time 0 (fix times, RMC date, UBX iTOW)."""
 GPS_EPOCH = dt.datetime(1980, 1, 6, tzinfo=dt.UTC)
 GPS_LEAP_S = 18
 """GPS − UTC in seconds (since 2017)."""
@@ -53,11 +51,6 @@ _HDOP = {FixQuality.NONE: 25.0, FixQuality.SINGLE: 1.1, FixQuality.DGPS: 0.9,
          FixQuality.RTK_FLOAT: 0.7, FixQuality.RTK_FIXED: 0.6}
 _COG_MIN_SPEED_MPS = 0.05
 """Below this the receiver reports no course over ground."""
-
-
-GNSS_LATENCY_S = 0.05
-"""The receivers' default delay from an epoch to its bytes: in `autopilot sim` own ship's
-first navigation fix comes this long after t = 0."""
 
 
 @dataclass(frozen=True, slots=True)

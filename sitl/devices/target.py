@@ -28,8 +28,7 @@ import numpy as np
 
 from drivers.radar import encode_tll, encode_ttm
 from drivers.transport import ByteStream
-from sitl.devices.clock import SimClock, serve_until_closed
-from sitl.devices.gnss import DEFAULT_UTC_START
+from sitl.devices.clock import DEFAULT_UTC_START, SimClock, serve_until_closed
 from sitl.plant import Plant
 from sitl.scenario import TARGET_SOURCE_KINDS, TargetSourceSpec
 from sitl.target import TargetFix, TargetSensor, TargetTrajectory
