@@ -17,6 +17,8 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
+
 from autopilot.config import TargetConfig
 from drivers.messages import TargetObservation
 from mpc.tracker import SOURCE_PERIOD_S, SourceNoise, TargetFeed, TrackerParams
@@ -261,7 +263,8 @@ class TargetTracker:
                   tr.turn_rate_rad_s)
         fc = tr.forecast
         finite = (_finite(*values) and all(_finite(*row) for row in tr.covariance or ())
-                  and (fc is None or _finite(*fc.x_m, *fc.y_m, *fc.pos_cov.ravel())))
+                  and (fc is None or bool(np.isfinite(fc.x_m).all() and np.isfinite(fc.y_m).all()
+                                          and np.isfinite(fc.pos_cov).all())))
         return tr if finite else None
 
     def lat_lon(
