@@ -186,45 +186,46 @@ def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
             nees_old.append(float(d @ np.linalg.solve(p_o[:4, :4], d)))
         # singer, as the daemon runs it
         if singer is not None:
-            tr_s = f_sng.target_track(t)
-            fc_s = f_sng.forecast(t, max(HORIZONS_S), 1.0) if forecasts else None
-            if tr_s is None:
-                nees_sng.append(math.nan)
-                singer.lost_s += 0.0 if in_drop else 1.0
+            if f_sng.target_track(t) is None:
+                _epoch(singer, nees_sng, in_drop)
             else:
-                for h in future:
-                    assert fc_s is not None
-                    singer.err[h].append(math.hypot(fc_s.x_m[h] - future[h].x_m,
-                                                    fc_s.y_m[h] - future[h].y_m))
-                    if h == 10 and not in_drop:
-                        singer.err_clear.append(singer.err[h][-1])
                 x_s, p_s = f_sng.filter.state_at(t)
-                d = tv - x_s[:4]
-                nees_sng.append(float(d @ np.linalg.solve(p_s[:4, :4], d)))
-                coasting = t - f_sng.last_update_s > 1.5 * sensor.period_s
-                if coasting and not in_drop:
-                    singer.lost_s += 1.0
+                _epoch(singer, nees_sng, in_drop, tv, x_s[:4], p_s[:4, :4],
+                       f_sng.forecast(t, max(HORIZONS_S), 1.0) if forecasts else None, future,
+                       coasting=t - f_sng.last_update_s > 1.5 * sensor.period_s)
         # imm
         est = f_imm.estimate(t)
-        fc = f_imm.forecast(t, max(HORIZONS_S), 1.0) if forecasts else None
         if est is None:
-            nees_imm.append(math.nan)
-            imm.lost_s += 0.0 if in_drop else 1.0
+            _epoch(imm, nees_imm, in_drop)
         else:
-            for h in future:
-                assert fc is not None
-                imm.err[h].append(math.hypot(fc.x_m[h] - future[h].x_m,
-                                             fc.y_m[h] - future[h].y_m))
-                if h == 10 and not in_drop:
-                    imm.err_clear.append(imm.err[h][-1])
-            d = tv - est.x[:4]
-            nees_imm.append(float(d @ np.linalg.solve(est.cov[:4, :4], d)))
-            if est.coasting and not in_drop:
-                imm.lost_s += 1.0
+            _epoch(imm, nees_imm, in_drop, tv, est.x[:4], est.cov[:4, :4],
+                   f_imm.forecast(t, max(HORIZONS_S), 1.0) if forecasts else None, future,
+                   coasting=est.coasting)
     old.nees.append(np.array(nees_old))
     imm.nees.append(np.array(nees_imm))
     if singer is not None:
         singer.nees.append(np.array(nees_sng))
+
+
+def _epoch(score: Score, nees: list[float], in_drop: bool,
+           truth: NDArray[np.float64] | None = None, x: NDArray[np.float64] | None = None,
+           cov: NDArray[np.float64] | None = None, fc: object = None,
+           future: dict[int, object] | None = None, *, coasting: bool = False) -> None:
+    """One scored epoch of a tracker with its own forecast: no track (``x`` None) or the
+    forecast's errors at each horizon, the NEES of [x, y, v_n, v_e], and a coast."""
+    if x is None or truth is None or cov is None:
+        nees.append(math.nan)
+        score.lost_s += 0.0 if in_drop else 1.0
+        return
+    for h, st in (future or {}).items():
+        score.err[h].append(math.hypot(fc.x_m[h] - st.x_m,  # type: ignore[attr-defined]
+                                       fc.y_m[h] - st.y_m))  # type: ignore[attr-defined]
+        if h == 10 and not in_drop:
+            score.err_clear.append(score.err[h][-1])
+    d = truth - x
+    nees.append(float(d @ np.linalg.solve(cov, d)))
+    if coasting and not in_drop:
+        score.lost_s += 1.0
 
 
 def _feed_old(f: TargetFilter, fix: object, spec: object, ox: float, oy: float) -> None:
