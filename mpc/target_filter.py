@@ -188,11 +188,13 @@ class TargetFilter:
         first fix)."""
         return self._predict(max(0.0, t_s - self._t))
 
-    def track(self, t_s: float) -> TargetTrack | None:
-        """The target's filtered state extrapolated to ``t_s`` (None before the first fix)."""
+    def track(self, t_s: float, state: NDArray[np.float64] | None = None
+              ) -> TargetTrack | None:
+        """The target's filtered state extrapolated to ``t_s`` (None before the first fix);
+        ``state``: that extrapolation already made (`state_at`'s first value)."""
         if self._x is None:
             return None
-        x, _ = self._predict(max(0.0, t_s - self._t))
+        x = self._predict(max(0.0, t_s - self._t))[0] if state is None else state
         px, py, vx, vy, ax, ay = (float(v) for v in x)
         p = self.params
         speed = math.hypot(vx, vy)

@@ -716,10 +716,12 @@ class SingerTracker:
         """The filter's track at ``t_s``, with the covariance of [x, y, v_n, v_e]; None
         while it has no velocity (σ above `SINGER_VELOCITY_KNOWN_MPS`: a start or restart
         on a fix without one, before the next fix), never a target at rest it made up."""
-        tr = self.filter.track(t_s)
+        if not self.filter.initialised:
+            return None
+        x, p = self.filter.state_at(t_s)
+        tr = self.filter.track(t_s, x)
         if tr is None or self.filter.velocity_std_mps > SINGER_VELOCITY_KNOWN_MPS:
             return None
-        _, p = self.filter.state_at(t_s)
         cov = tuple(tuple(float(v) for v in row) for row in p[:4, :4])
         return TargetTrack(tr.t_s, tr.x_m, tr.y_m, tr.course_rad, tr.speed_mps,
                            tr.speed_rate_mps2, tr.turn_rate_rad_s, covariance=cov)
