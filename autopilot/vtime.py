@@ -26,6 +26,11 @@ class _VirtualSelector(selectors.BaseSelector):
     def __init__(self, clock: VirtualClock) -> None:
         self._real = selectors.DefaultSelector()
         self._clock = clock
+        self._loop: Any = None
+
+    def attach(self, loop: asyncio.AbstractEventLoop) -> None:
+        """The loop whose timer heap says where time jumps to (its first timer's due time)."""
+        self._loop = loop
 
     def register(self, fileobj: Any, events: int, data: Any = None) -> selectors.SelectorKey:
         return self._real.register(fileobj, events, data)
@@ -44,7 +49,15 @@ class _VirtualSelector(selectors.BaseSelector):
             # Nothing is scheduled: only outside I/O can wake us. Wait for it in real time.
             return self._real.select(0.05)
         if timeout > 0:
-            self._clock.advance(timeout)
+            # asyncio asks for a wait of (first timer's due time − now). Jump to that due
+            # time itself, not now + the difference: a sum of differences rounds, and how it
+            # rounds would depend on every timer the loop stopped at on the way.
+            heap = self._loop._scheduled if self._loop is not None else None  # rebuilt at times
+            when = heap[0].when() if heap else None
+            if when is not None and when - self._clock.now_s <= timeout:
+                self._clock.jump_to(when)
+            else:
+                self._clock.advance(timeout)
         return []
 
     def close(self) -> None:
@@ -64,6 +77,11 @@ class VirtualClock:
         """Move time forward by dt_s (never backward)."""
         if dt_s > 0:
             self.now_s += dt_s
+
+    def jump_to(self, t_s: float) -> None:
+        """Move time forward to t_s exactly (never backward)."""
+        if t_s > self.now_s:
+            self.now_s = t_s
 
 
 class _OrderedTimerHandle(asyncio.TimerHandle):
@@ -86,7 +104,9 @@ class VirtualTimeEventLoop(asyncio.SelectorEventLoop):
     def __init__(self, start_s: float = 0.0) -> None:
         self.clock = VirtualClock(start_s)
         self._next_seq = itertools.count().__next__
-        super().__init__(selector=_VirtualSelector(self.clock))
+        selector = _VirtualSelector(self.clock)
+        super().__init__(selector=selector)
+        selector.attach(self)
 
     def time(self) -> float:
         """The loop's clock: virtual seconds."""

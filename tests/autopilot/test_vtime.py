@@ -87,3 +87,22 @@ def test_loopback_udp_still_delivers() -> None:
         return data
 
     assert run_virtual(main()) == b"hello"
+
+
+
+def test_time_lands_on_a_timer_exactly() -> None:
+    """A timer sees loop.time() equal to its own due time: time jumps to it, rather than
+    adding the gap to now (0.7171875907877876 + (186.2425869997039 − 0.7171875907877876)
+    is one unit in the last place short of 186.2425869997039)."""
+    now, due = 0.7171875907877876, 186.2425869997039
+    assert now + (due - now) != due
+    seen: list[float] = []
+
+    async def main() -> None:
+        loop = asyncio.get_running_loop()
+        await asyncio.sleep(now)
+        loop.call_at(due, lambda: seen.append(loop.time()))
+        await asyncio.sleep(200.0)
+
+    run_virtual(main())
+    assert seen == [due]
