@@ -59,6 +59,7 @@ class TargetFilter:
         self._held_course: float = 0.0
         self._misses = 0
         self._cache: dict[float, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+        self._kernels: dict[tuple[float, int], tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
         self.rejected = 0
         """Fixes refused: out of order, non-finite, or outside the innovation gate."""
         self.resets = 0
@@ -86,7 +87,9 @@ class TargetFilter:
 
     def _transition(self, dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Discrete F and Q of the Singer model for step dt (van Loan's method)."""
-        key = round(dt, 6)
+        # Keyed by dt itself: a rounded key would hand a later step the matrices of whichever
+        # nearby dt came first, so the track would depend on when it was last looked at.
+        key = dt
         cached = self._cache.get(key)
         if cached is not None:
             return cached
@@ -113,6 +116,30 @@ class TargetFilter:
             self._cache.clear()
         self._cache[key] = (f, q)
         return f, q
+
+    def forecast_kernel(self, dt_s: float, n_steps: int
+                        ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The position rows of F^j and the noise the prediction adds by step j, j = 0..n:
+        (n+1, 2, 6) and (n+1, 2, 2). n predictions of ``dt_s`` from (x, P) give the position
+        F^j x and its covariance (F^j P F^jᵀ)[:2, :2] + Σ_{i<j} (F^i Q F^iᵀ)[:2, :2], the
+        recursion P ← F P Fᵀ + Q unrolled; cached per (dt, n), as the transition is."""
+        key = (dt_s, n_steps)
+        cached = self._kernels.get(key)
+        if cached is not None:
+            return cached
+        f, q = self._transition(dt_s)
+        rows = np.empty((n_steps + 1, 2, 6))
+        noise = np.empty((n_steps + 1, 2, 2))
+        fj = np.eye(6)
+        acc = np.zeros((6, 6))
+        for j in range(n_steps + 1):
+            rows[j], noise[j] = fj[:2], acc[:2, :2]
+            acc = f @ acc @ f.T + q
+            fj = f @ fj
+        if len(self._kernels) > 16:
+            self._kernels.clear()
+        self._kernels[key] = (rows, noise)
+        return rows, noise
 
     def _start(self, t_s: float, x_m: float, y_m: float, vel: tuple[float, float] | None) -> None:
         p = self.params

@@ -731,15 +731,10 @@ class SingerTracker:
         if not self.filter.initialised:
             return None
         x, p = self.filter.state_at(t_s)
-        f, q = self.filter.transition(dt_s)
-        xs = np.empty(n_steps + 1)
-        ys = np.empty(n_steps + 1)
-        cov = np.empty((n_steps + 1, 2, 2))
-        for j in range(n_steps + 1):
-            if j > 0:
-                x, p = f @ x, f @ p @ f.T + q
-            xs[j], ys[j], cov[j] = x[0], x[1], p[:2, :2]
-        return TargetForecast(t_s, dt_s, xs, ys, cov)
+        rows, noise = self.filter.forecast_kernel(dt_s, n_steps)
+        pos = rows @ x
+        cov = rows @ p @ rows.transpose(0, 2, 1) + noise
+        return TargetForecast(t_s, dt_s, pos[:, 0].copy(), pos[:, 1].copy(), cov)
 
 
 def singer_params(source: str, noise: SourceNoise, period_s: float) -> TargetFilterParams:

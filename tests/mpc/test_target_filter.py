@@ -134,3 +134,28 @@ def test_prediction_is_eq4() -> None:
     assert p.speed_mps[1] == pytest.approx(5.2)
     assert p.course_rad[3] == pytest.approx(math.radians(12.0))
     assert p.x_m[2] == pytest.approx(10.0 + 5.2 * 2.0 * math.cos(math.radians(4.0)))
+
+
+def test_forecast_is_the_prediction_recursion_unrolled() -> None:
+    """The Singer forecast's positions and covariances are n predictions of dt each
+    (x ← F x, P ← F P Fᵀ + Q), to rounding, and the forecast leaves the filter as it was."""
+    from mpc.tracker import SingerTracker
+
+    tracker = SingerTracker(TargetFilterParams(pos_std_m=5.0, vel_std_mps=0.3))
+    f = tracker.filter
+    for k, (x, y) in enumerate([(100.0, 50.0), (107.0, 52.5), (115.0, 55.5), (122.0, 59.0)]):
+        f.update(2.5 * k, x, y, 3.0 if k == 0 else None, 1.0 if k == 0 else None)
+    state_before = f.state_at(9.0)
+    fc = tracker.forecast(9.0, 30, 1.0)
+    assert fc is not None
+    x, p = f.state_at(9.0)
+    big_f, q = f.transition(1.0)
+    for j in range(31):
+        if j:
+            x, p = big_f @ x, big_f @ p @ big_f.T + q
+        assert fc.x_m[j] == pytest.approx(x[0], abs=1e-9)
+        assert fc.y_m[j] == pytest.approx(x[1], abs=1e-9)
+        np.testing.assert_allclose(fc.pos_cov[j], p[:2, :2], rtol=1e-12)
+    after = f.state_at(9.0)
+    np.testing.assert_array_equal(after[0], state_before[0])
+    np.testing.assert_array_equal(after[1], state_before[1])
