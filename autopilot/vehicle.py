@@ -92,6 +92,7 @@ class VehicleCore:
         self.gcs_heartbeat: Topic[int] = Topic("gcs_heartbeat", 1.0)
         self.monitor = FailsafeMonitor()
         self.armed_ = False
+        self._state_listeners: list[Callable[[], None]] = []
         self.n_limit_rps = min(vessel.n_max_rps, cfg.actuators.n_max_rps)
         self.rudder_limit_rad = min(vessel.rudder_max_rad,
                                     math.radians(cfg.actuators.rudder_max_deg))
@@ -235,6 +236,14 @@ class VehicleCore:
         """The current mode's number."""
         return int(self.mode.number)
 
+    def add_state_listener(self, callback: Callable[[], None]) -> None:
+        """Call ``callback()`` (no arguments, at once) whenever armed state or mode changes."""
+        self._state_listeners.append(callback)
+
+    def _state_changed(self) -> None:
+        for callback in self._state_listeners:
+            callback()
+
     def modes(self) -> list[tuple[int, str]]:
         """Every selectable mode."""
         return [(int(n), n.name) for n in self._modes]
@@ -270,6 +279,7 @@ class VehicleCore:
         if not arm:
             if self.armed_:
                 self.armed_ = False
+                self._state_changed()
                 self._announce(SEV_NOTICE, "Disarmed")
             return True, ""
         if self.armed_:
@@ -280,6 +290,7 @@ class VehicleCore:
             self._announce(SEV_CRITICAL, text, kind="arm_refused")
             return False, text
         self.armed_ = True
+        self._state_changed()
         self._announce(SEV_NOTICE, "Armed" + (" (forced)" if force else ""), kind="armed")
         return True, ""
 
@@ -311,6 +322,7 @@ class VehicleCore:
         old.exit()
         self.mode = target
         target.enter(self._own_now(self.now_s))
+        self._state_changed()
         self._announce(SEV_INFO, f"Mode {target.name}", kind="mode_change", old=old.name,
                        reason=reason)
 
@@ -458,6 +470,7 @@ class VehicleCore:
             if (ev.raised and ev.name == "Actuator" and self.armed_
                     and settings.actuator_disarm):
                 self.armed_ = False  # HOLD and disarm: the board is not answering (FS_ACT_ACT)
+                self._state_changed()
                 self._announce(SEV_CRITICAL, "Disarmed: Actuator failsafe", kind="disarmed",
                                reason="failsafe: Actuator")
         holding = self.monitor.holding(self.mode.number, settings)

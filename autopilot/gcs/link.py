@@ -147,6 +147,12 @@ def _yaw_from_quaternion(q: Sequence[float]) -> float:
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)) % (2.0 * math.pi)
 
 
+def _wake_future(fut: asyncio.Future[None]) -> None:
+    """Timer callback: resolve a sleeper's future unless it is already done."""
+    if not fut.done():
+        fut.set_result(None)
+
+
 def _finite_or_nan(value: float) -> float:
     """A received float field, or NaN ("not sent", as TargetReport has it) if not finite."""
     return value if math.isfinite(value) else math.nan
@@ -242,6 +248,7 @@ class GcsLink:
         self._gcs_seen: dict[int, float] = {}
         self._boot_s = 0.0
         self._last_state: tuple[bool, int] | None = None
+        self._stream_wake: asyncio.Future[None] | None = None
         self.home: tuple[float, float, float] | None = None
         """(lat, lon, alt) set at the first position fix and again at each arming."""
         self._statustext_id = 0
@@ -355,6 +362,7 @@ class GcsLink:
         ch = Channel(name, write, self.signing, self.system_id, self.component_id,
                      self._on_message, self.tlog, self._now(), congested)
         self.channels.append(ch)
+        self._wake_streams()
         return ch
 
     def _drop_channel(self, ch: Channel) -> None:
@@ -692,11 +700,23 @@ class GcsLink:
             self.broadcast(m)
 
     async def _stream_loop(self) -> None:
-        """Send each channel's due streams; sleep until the next one is due."""
+        """Send each channel's due streams; sleep until the next one is due.
+
+        While a ground station is connected the loop wakes at least every
+        `STREAM_TICK_MAX_S` (a rate change or a mode change shows within that). With none,
+        there is nothing to send: a vehicle that announces its state changes
+        (``add_state_listener``) wakes the loop when it arms, disarms or changes mode (home
+        is taken at arming), and a new channel wakes it; in between it sleeps.
+        """
+        loop = asyncio.get_running_loop()
+        subscribe = getattr(self.vehicle, "add_state_listener", None)
+        if subscribe is not None:
+            subscribe(self._wake_streams)
         while True:
             now = self._now()
             self.signing.tick()
-            wake = now + STREAM_TICK_MAX_S
+            idle = subscribe is not None and not self.channels
+            wake = math.inf if idle else now + STREAM_TICK_MAX_S
             try:
                 self._emit_state_if_changed()
                 self._send_due(now)
@@ -706,7 +726,22 @@ class GcsLink:
             for ch in self.channels:
                 if ch.next_due:
                     wake = min(wake, min(ch.next_due.values()))
-            await asyncio.sleep(max(0.001, wake - now))
+            fut: asyncio.Future[None] = loop.create_future()
+            self._stream_wake = fut
+            handle = (loop.call_at(loop.time() + max(0.001, wake - now), _wake_future, fut)
+                      if math.isfinite(wake) else None)
+            try:
+                await fut
+            finally:
+                self._stream_wake = None
+                if handle is not None:
+                    handle.cancel()
+
+    def _wake_streams(self) -> None:
+        """The vehicle's state changed: let the stream loop send it now."""
+        fut = self._stream_wake
+        if fut is not None and not fut.done():
+            fut.set_result(None)
 
     def _send_due(self, now: float) -> None:
         due = [(ch, streams.due_streams(ch.next_due, ch.interval_used, ch.rate_overrides,
@@ -742,4 +777,5 @@ class GcsLink:
                 self._log_limited("home", "gcs_home_failed", exc_info=True)
             if now - self._last_persist_s >= SIGNING_PERSIST_S:
                 self._last_persist_s = now
+                self.signing.tick()  # the stream loop sleeps while no ground station is there
                 self.signing.persist()
