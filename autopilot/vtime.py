@@ -3,7 +3,7 @@
 The loop's clock (``loop.time()``) starts at 0 and jumps forward to the next timer whenever
 nothing is ready, so a 10-minute scenario runs in seconds and the same inputs give the same
 run. Real file descriptors (loopback sockets for a ground station) are still polled, without
-blocking, on every turn of the loop.
+blocking, whenever the loop has nothing ready at the present instant (before time moves on).
 
 Timers due at the same instant run in the order they were scheduled (`_OrderedTimerHandle`).
 asyncio's own heap leaves that order to the heap's shape, which depends on every timer ever
@@ -42,6 +42,10 @@ class _VirtualSelector(selectors.BaseSelector):
         return self._real.modify(fileobj, events, data)
 
     def select(self, timeout: float | None = None) -> list[tuple[selectors.SelectorKey, int]]:
+        if timeout == 0:
+            # Callbacks are ready at this instant: run them first. Outside I/O has no
+            # virtual time of its own; it is looked for before time moves on (below).
+            return []
         events = self._real.select(0)
         if events:
             return events
