@@ -44,7 +44,7 @@ from mpc.tracker import (
     SingerTracker,
     SourceNoise,
     TrackerParams,
-    ais_sog_cog_cov,
+    ais_velocity_cov,
     singer_params,
 )
 from sitl.scenario import Scenario, load_scenario
@@ -248,8 +248,7 @@ def _measurement(fix: object, spec: object, noise: SourceNoise, ox: float,
     vel: dict[str, object] = {}
     if vn is not None and ve is not None:
         if spec.kind == "ais":  # type: ignore[attr-defined]
-            cov = ais_sog_cog_cov(math.hypot(vn, ve), math.atan2(ve, vn), noise.sog_std_mps,
-                                  noise.cog_std_rad)
+            cov = ais_velocity_cov(math.hypot(vn, ve), math.atan2(ve, vn), noise.vel_std_mps)
         else:
             cov = ((noise.vel_std_mps**2, 0.0), (0.0, noise.vel_std_mps**2))
         vel = {"vel_n_mps": vn, "vel_e_mps": ve, "vel_cov": cov}

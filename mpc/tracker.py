@@ -60,7 +60,7 @@ __all__ = [
     "TargetFeed",
     "TrackEstimate",
     "TrackerParams",
-    "ais_sog_cog_cov",
+    "ais_velocity_cov",
     "track_timeout_s",
 ]
 
@@ -219,12 +219,22 @@ MAX_SPEED_MPS = 100.0
 """A reported speed above this is absurd for a vessel."""
 
 
-def ais_sog_cog_cov(sog_mps: float, cog_rad: float, sog_std_mps: float,
-                    cog_std_rad: float) -> tuple[tuple[float, float], tuple[float, float]]:
-    """N/E velocity covariance of a SOG/COG pair: J diag(σ_SOG², σ_COG²) Jᵀ."""
+AIS_SOG_STEP_MPS = 0.1 * 1852.0 / 3600.0
+"""An AIS position report's SOG resolution: 0.1 kn (ITU-R M.1371-5, Table 50)."""
+AIS_COG_STEP_RAD = math.radians(0.1)
+"""... and its COG resolution: 0.1°."""
+
+
+def ais_velocity_cov(sog_mps: float, cog_rad: float, vel_std_mps: float
+                     ) -> tuple[tuple[float, float], tuple[float, float]]:
+    """N/E covariance of the velocity an AIS report's SOG/COG gives: the transponder's GNSS
+    velocity error, ``vel_std_mps`` on each of north and east (so the COG's error is
+    σ/SOG, large at low speed), plus the message's rounding of SOG to 0.1 kn and COG to
+    0.1° (uniform: step/√12), carried through J = ∂(v_n, v_e)/∂(SOG, COG)."""
     c, s = math.cos(cog_rad), math.sin(cog_rad)
     j = np.array([[c, -sog_mps * s], [s, sog_mps * c]])
-    cov = j @ np.diag([sog_std_mps**2, cog_std_rad**2]) @ j.T + np.eye(2) * 1e-6
+    rounding = np.diag([AIS_SOG_STEP_MPS**2 / 12.0, AIS_COG_STEP_RAD**2 / 12.0])
+    cov = j @ rounding @ j.T + np.eye(2) * (vel_std_mps**2 + 1e-6)
     return (float(cov[0, 0]), float(cov[0, 1])), (float(cov[1, 0]), float(cov[1, 1]))
 
 
@@ -739,10 +749,9 @@ class SingerTracker:
 
 def singer_params(source: str, noise: SourceNoise, period_s: float) -> TargetFilterParams:
     """The Singer filter's noise for a source: its position σ, and the σ of the velocity it
-    reports (AIS SOG, MAVLink per axis; a radar's own tracker's SOG/COG,
+    reports (per axis: an AIS transponder's GNSS, MAVLink; a radar's own tracker's SOG/COG,
     `RADAR_VELOCITY_STD_MPS`)."""
-    vel = {"ais": noise.sog_std_mps, "mavlink": noise.vel_std_mps}.get(source,
-                                                                       RADAR_VELOCITY_STD_MPS)
+    vel = noise.vel_std_mps if source in ("ais", "mavlink") else RADAR_VELOCITY_STD_MPS
     # A target the gate keeps refusing (a hard turn) is restarted on before the Target
     # failsafe's timeout would call it lost: within half of it.
     misses = max(2, min(5, int(0.5 * track_timeout_s(period_s) / period_s)))
@@ -767,11 +776,9 @@ class SourceNoise:
     """A reported position (AIS's GNSS, MAVLink's RTK, a radar's TLL)."""
     range_std_m: float = 10.0
     bearing_std_rad: float = math.radians(0.5)
-    sog_std_mps: float = 0.1
-    """AIS SOG (0.1 kn steps plus the transponder's GNSS)."""
-    cog_std_rad: float = math.radians(1.0)
     vel_std_mps: float = 0.2
-    """A N/E velocity per axis (MAVLink)."""
+    """A reported velocity's error on each of north and east: MAVLink's, or the GNSS of an
+    AIS transponder (its SOG/COG: `ais_velocity_cov`)."""
 
     @classmethod
     def for_source(cls, source: str, *, position_std_m: float = 0.0, range_std_m: float = 0.0,
@@ -779,15 +786,12 @@ class SourceNoise:
         """The source's defaults, each overridden by a value > 0."""
         base = {"radar": cls(position_std_m=10.0, range_std_m=10.0,
                              bearing_std_rad=math.radians(0.5)),
-                "ais": cls(position_std_m=10.0, sog_std_mps=0.1,
-                           cog_std_rad=math.radians(1.0)),
+                "ais": cls(position_std_m=10.0, vel_std_mps=0.1),
                 "mavlink": cls(position_std_m=0.05, vel_std_mps=0.05)}.get(source, cls())
         return cls(
             position_std_m=position_std_m or base.position_std_m,
             range_std_m=range_std_m or base.range_std_m,
             bearing_std_rad=bearing_std_rad or base.bearing_std_rad,
-            sog_std_mps=velocity_std_mps or base.sog_std_mps,
-            cog_std_rad=base.cog_std_rad,
             vel_std_mps=velocity_std_mps or base.vel_std_mps,
         )
 
@@ -863,7 +867,7 @@ class TargetFeed:
             if self.source == "mavlink":
                 cov = ((n.vel_std_mps**2, 0.0), (0.0, n.vel_std_mps**2))
             elif self.source == "ais":
-                cov = ais_sog_cog_cov(sog, cog, n.sog_std_mps, n.cog_std_rad)
+                cov = ais_velocity_cov(sog, cog, n.vel_std_mps)
             else:  # a radar's own tracker's velocity, loosely
                 cov = ((1.0, 0.0), (0.0, 1.0))
             vel = {"vel_n_mps": sog * math.cos(cog), "vel_e_mps": sog * math.sin(cog),
