@@ -59,7 +59,7 @@ from mpc.guidance import (
 )
 from mpc.integrate import IntegrationStepError, check_step
 from mpc.prediction import Horizon, Predictor
-from mpc.steady import SteadySurge
+from mpc.steady import Braking, SteadySurge
 from mpc.target_filter import TargetPrediction, predict_target
 from mpc.types import OwnShip, Setpoint, StepStatus, TargetTrack
 from mpc.vessel import Vessel
@@ -227,6 +227,7 @@ class Bompc:
         self.env = self._env0
         self._substeps = self._choose_substeps()
         self._steady = SteadySurge.of(vessel)
+        self._braking = Braking.of(vessel).decel
         self._mem: _Memory | None = None
         self._pred: Predictor | None = None
         self._predictor()  # compile (or load) the prediction now, not in the first step
@@ -430,7 +431,8 @@ class Bompc:
         xs, ys, psis = nominal.x[1:], nominal.y[1:], nominal.psi[1:]
         tx, ty, tc, tv = tgt.x_m[1:], tgt.y_m[1:], tgt.course_rad[1:], tgt.speed_mps[1:]
         psi_h = desired_heading(self.guidance, xs, ys, tx, ty, tc)
-        u_h, _, d_b = desired_speed(self.guidance, self.zone, xs, ys, psis, tx, ty, tc, tv)
+        u_h, _, d_b = desired_speed(self.guidance, self.zone, xs, ys, psis, tx, ty, tc, tv,
+                                    self._braking)
         return psi_h, u_h, d_b
 
     def _errors(self, ctx: StepContext, roll: _Rollout, n_moves: NDArray[np.float64]

@@ -9,6 +9,7 @@ angle at T between the target's stern axis and the direction from T to own ship.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -134,14 +135,20 @@ def desired_heading(
 def desired_speed(
     params: GuidanceParams, zone: Zone, own_x_m: ArrayLike, own_y_m: ArrayLike,
     own_psi_rad: ArrayLike, tgt_x_m: ArrayLike, tgt_y_m: ArrayLike, tgt_course_rad: ArrayLike,
-    tgt_speed_mps: ArrayLike,
+    tgt_speed_mps: ArrayLike, braking: Callable[[NDArray[np.float64]], NDArray[np.float64]]
+    | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Desired surge speed u_h, range and d_b at each point (the paper leaves u_h open).
 
     u_h makes the range error decay with time constant τ: the target's velocity along the
     line of sight, plus the saturated range error over τ, divided by the cosine of own
     heading to the line of sight (own ship closes only along its heading); at least the turn
-    speed while the target bears abaft the beam. Returns (u_h, range_m, d_b_m).
+    speed while the target bears abaft the beam. With ``braking`` (the hull's hardest
+    deceleration by speed, `mpc.steady.Braking.decel`) the closing speed is also held to
+    what the hull can shed over the range error left, √(2·a·|range − d_b|), with a taken at
+    the target's speed (or the turn speed, if more): the speed own ship has to come down to.
+    A hull that can only coast (no astern) then arrives at d_b without running through it.
+    Returns (u_h, range_m, d_b_m).
     """
     dx = np.asarray(tgt_x_m) - np.asarray(own_x_m)
     dy = np.asarray(tgt_y_m) - np.asarray(own_y_m)
@@ -152,6 +159,10 @@ def desired_speed(
     v_t_los = np.asarray(tgt_speed_mps) * np.cos(np.asarray(tgt_course_rad) - psi_los)
     closing = np.clip((rng - d_b) / params.range_time_constant_s,
                       -params.closing_speed_max_mps, params.closing_speed_max_mps)
+    if braking is not None:
+        u_end = np.maximum(np.abs(np.asarray(tgt_speed_mps, dtype=float)), params.turn_speed_mps)
+        shed = np.sqrt(2.0 * braking(u_end) * np.abs(rng - d_b))
+        closing = np.clip(closing, -shed, shed)
     cos_los = np.cos(np.asarray(own_psi_rad) - psi_los)
     u_h = (v_t_los + closing) / np.maximum(cos_los, 0.5)
     # Target abaft the beam: keep steerage way to come round (D23).

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from mpc.guidance import GuidanceParams, Zone, desired_heading, desired_speed, wrap_pi
-from mpc.steady import steady_propeller_speed
+from mpc.steady import Braking, steady_propeller_speed
 from mpc.types import OwnShip, Setpoint, StepStatus, TargetTrack
 
 
@@ -212,6 +212,7 @@ class AdaptivePid:
         self.gains = gains or PidGains()
         self.dt_s = float(dt_s)
         self.design = design or design_pid(vessel, self.gains, self.dt_s)
+        self._braking = Braking.of(vessel).decel
         self._ff_u = np.asarray(self.design.ff_u_mps)
         self._ff_n = np.asarray(self.design.ff_n_rps)
         self._i_delta = 0.0
@@ -269,7 +270,7 @@ class AdaptivePid:
                                       target.course_rad))
         u_h_a, rng_a, d_b_a = desired_speed(
             self.guidance, self.zone, own.x_m, own.y_m, own.psi_rad, target.x_m, target.y_m,
-            target.course_rad, target.speed_mps)
+            target.course_rad, target.speed_mps, self._braking)
         u_h, rng, d_b = float(u_h_a), float(rng_a), float(d_b_a)
 
         # Heading loop.

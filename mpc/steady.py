@@ -86,6 +86,34 @@ class SteadySurge:
         return float(np.interp(u_mps, self.u_mps, self.n_rps))
 
 
+@dataclass(frozen=True)
+class Braking:
+    """The hardest the hull can slow down running straight in calm water, by speed: full
+    astern (n_min) where it has astern thrust, the shaft stopped where it has none (hull,
+    rudder and the idle propeller's drag). Zero at rest."""
+
+    u_mps: NDArray[np.float64]
+    decel_mps2: NDArray[np.float64]
+
+    @classmethod
+    def of(cls, vessel: Vessel, points: int = 32) -> Braking:
+        """Tabulate a vessel up to twice its service speed (cached on the frozen instance)."""
+        cached = vessel.__dict__.get("_braking")
+        if cached is not None:
+            return cached
+        u_grid = np.linspace(0.0, 2.0 * vessel.service_speed_mps, points)
+        n_brake = min(vessel.n_min_rps, 0.0)
+        decel = np.array([max(-_udot(vessel, float(u), n_brake), 0.0) if u > 0.0 else 0.0
+                          for u in u_grid])
+        table = cls(u_grid, decel)
+        object.__setattr__(vessel, "_braking", table)
+        return table
+
+    def decel(self, u_mps: NDArray[np.float64] | float) -> NDArray[np.float64]:
+        """Deceleration (m/s², ≥ 0) at speed |u|."""
+        return np.interp(np.abs(u_mps), self.u_mps, self.decel_mps2)
+
+
 def steady_propeller_speed(vessel: Vessel, u_mps: float) -> float:
     """The propeller speed (rps) that holds ``u_mps`` steady: u̇(n) = 0 by bisection, clamped
     to [n_min, n_max] (exact, where `SteadySurge.propeller_for` interpolates a table)."""

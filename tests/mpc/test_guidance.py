@@ -60,3 +60,43 @@ def test_turn_speed_keeps_steerage_with_the_target_abaft_the_beam() -> None:
     capped = GuidanceParams(speed_max_mps=2.0, turn_speed_mps=3.0)
     assert _u_h(400.0, 0.0, params=capped) == pytest.approx(2.0)
     assert np.isfinite(_u_h(400.0, math.pi / 2))
+
+
+def test_a_hull_that_can_only_coast_is_not_asked_to_close_faster_than_it_can_shed() -> None:
+    """KVLCC2 L7 has no astern: closing on d_b at the range law's 0.45 m/s it would run
+    through d_b. With its braking the closing speed is held to √(2·a·e), a at the target's
+    speed; far from d_b (and for a hull that can brake astern) the range law is unchanged."""
+    from mpc.steady import Braking
+    from mpc.vessel import load_vessel
+
+    zone = Zone(45.0, 25.0, 0.0)
+    params = GuidanceParams(range_time_constant_s=4.4, closing_speed_max_mps=0.45,
+                            speed_max_mps=1.6, turn_speed_mps=0.45)
+    coasting = Braking.of(load_vessel("kvlcc2_l7")).decel
+    astern = Braking.of(load_vessel("dtmb5415")).decel
+    a = float(coasting(0.8))
+    for err_m in (0.5, 2.0, 5.0, 15.0):
+        args = (params, zone, [0.0], [0.0], [0.0], [35.0 + err_m], [0.0], [0.0], [0.8])
+        plain = float(desired_speed(*args)[0][0])
+        held = float(desired_speed(*args, coasting)[0][0])
+        assert plain == pytest.approx(0.8 + min(err_m / 4.4, 0.45))
+        assert held - 0.8 == pytest.approx(min(plain - 0.8, math.sqrt(2.0 * a * err_m)))
+        assert held < plain
+        assert float(desired_speed(*args, astern)[0][0]) == pytest.approx(plain)
+
+
+def test_braking_is_the_model_s_deceleration_full_astern_or_coasting() -> None:
+    """The table is the MMG model's surge deceleration in calm water, zero rudder: at
+    n_min for a hull with astern thrust, the shaft stopped for one without."""
+    from mpc.mmg_compiled import CompiledMmg
+    from mpc.steady import Braking
+    from mpc.vessel import load_vessel
+
+    for name in ("kvlcc2_l7", "dtmb5415"):
+        v = load_vessel(name)
+        u = 0.7 * v.service_speed_mps
+        udot = CompiledMmg.calm(v).derivs(u, 0.0, 0.0, 0.0, min(v.n_min_rps, 0.0), 0.0)[0]
+        assert float(Braking.of(v).decel(u)) == pytest.approx(-udot, rel=0.02)
+    assert float(Braking.of(load_vessel("kvlcc2_l7")).decel(0.8)) < 0.01
+    assert float(Braking.of(load_vessel("dtmb5415")).decel(4.6)) > 0.1
+    assert float(Braking.of(load_vessel("dtmb5415")).decel(0.0)) == 0.0
