@@ -39,9 +39,12 @@ from mpc.vessel import Vessel
 
 __all__ = [
     "G_MPS2",
+    "PACKED_HULL_PROPELLER_RUDDER",
     "U_FLOOR_FN",
     "derivatives",
     "forces",
+    "model_constants",
+    "packed_model_constants",
     "propeller_thrust_torque",
 ]
 
@@ -153,17 +156,32 @@ class _Consts:
 
 
 def _consts(vessel: Vessel) -> _Consts:
-    """The vessel's model constants, cached on the (frozen) instance outside its fields."""
-    c = vessel.__dict__.get("_mmg_consts")
-    if c is None:
-        c = _Consts(vessel)
-        object.__setattr__(vessel, "_mmg_consts", c)
-    return c
+    """The vessel's model constants, worked out once per vessel."""
+    return vessel.derived("_mmg_consts", lambda: _Consts(vessel))
 
 
 def model_constants(vessel: Vessel) -> _Consts:
     """The vessel's MMG constants, as the model's equations use them (for compiled rollouts)."""
     return _consts(vessel)
+
+
+PACKED_HULL_PROPELLER_RUDDER = 49
+"""Length of `packed_model_constants`: the compiled models' constant vectors start with it."""
+
+
+def packed_model_constants(vessel: Vessel) -> Any:
+    """The hull, propeller and rudder constants of `model_constants` as one float vector, in
+    the order the compiled models index them (their indices _L … _UFL: mpc.prediction,
+    mpc.mmg_compiled); each appends its own (current, wind, actuator limits, K_Q)."""
+    c = _consts(vessel)
+    return np.array([
+        c.l, c.m11, c.m22, c.m23, c.m33, c.det_inv, c.m_xg, c.hxl, c.hnl,
+        *c.hull_x, *c.hull_y, *c.hull_n,
+        c.d_p, c.n_prop, c.one_m_tp, c.w_p0, c.x_p, c.k0, c.k1, c.k2, c.astern, c.j_max,
+        c.rho_d4, c.slip_k,
+        c.eta, c.eps, c.kappa, c.l_r, c.gam_m, c.gam_p, c.f_n_k, c.one_m_tr, c.one_p_ah,
+        c.xr_ah_xh, c.u_floor,
+    ], dtype=float)
 
 
 def _curve(xp: Any, c: _Consts, u_in: Any, n_abs: Any, q: tuple[float, float, float],

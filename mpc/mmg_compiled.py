@@ -24,7 +24,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from mpc.environment import Environment
-from mpc.mmg import model_constants
+from mpc.mmg import PACKED_HULL_PROPELLER_RUDDER, model_constants, packed_model_constants
 from mpc.vessel import Vessel
 
 __all__ = ["CompiledMmg"]
@@ -37,6 +37,7 @@ __all__ = ["CompiledMmg"]
  _DP, _NPROP, _OMTP, _WP0, _XP, _K0, _K1, _K2, _AST, _JMAX, _RD4, _SLIPK,
  _ETA, _EPS, _KAPPA, _LR, _GM, _GP, _FNK, _OMTR, _OPAH, _XRAH, _UFL,
  _HAS_CUR, _CN, _CE, _WN, _WE, _HAS_KQ, _Q0, _Q1, _Q2, _RD5, _NCONST) = range(60)
+assert _UFL + 1 == PACKED_HULL_PROPELLER_RUDDER  # the shared part of the vector
 
 _STEP_RAD = math.radians(10.0)
 """Spacing of the wind table's nodes (mpc.environment._STEP_RAD)."""
@@ -207,17 +208,7 @@ def _pack(vessel: Vessel, env: Environment) -> NDArray[np.float64]:
     """The constant vector of one vessel in one environment."""
     c = model_constants(vessel)
     p = np.zeros(_NCONST)
-    p[[_L, _M11, _M22, _M23, _M33, _DET, _MXG, _HXL, _HNL]] = (
-        c.l, c.m11, c.m22, c.m23, c.m33, c.det_inv, c.m_xg, c.hxl, c.hnl)
-    p[_R0:_XVVVV + 1] = c.hull_x
-    p[_YV:_YRRR + 1] = c.hull_y
-    p[_NV:_NRRR + 1] = c.hull_n
-    p[[_DP, _NPROP, _OMTP, _WP0, _XP, _K0, _K1, _K2, _AST, _JMAX, _RD4, _SLIPK]] = (
-        c.d_p, c.n_prop, c.one_m_tp, c.w_p0, c.x_p, c.k0, c.k1, c.k2, c.astern, c.j_max,
-        c.rho_d4, c.slip_k)
-    p[[_ETA, _EPS, _KAPPA, _LR, _GM, _GP, _FNK, _OMTR, _OPAH, _XRAH, _UFL]] = (
-        c.eta, c.eps, c.kappa, c.l_r, c.gam_m, c.gam_p, c.f_n_k, c.one_m_tr, c.one_p_ah,
-        c.xr_ah_xh, c.u_floor)
+    p[:_UFL + 1] = packed_model_constants(vessel)
     if env.current_speed_mps != 0.0:  # as _derivs: no current terms at all without one
         p[_HAS_CUR] = 1.0
         p[[_CN, _CE]] = env.current_ne_mps()
@@ -241,12 +232,8 @@ class CompiledMmg:
 
     @classmethod
     def calm(cls, vessel: Vessel) -> CompiledMmg:
-        """The vessel in calm water (cached on the frozen instance outside its fields)."""
-        cached = vessel.__dict__.get("_compiled_mmg_calm")
-        if cached is None:
-            cached = cls(vessel, Environment())
-            object.__setattr__(vessel, "_compiled_mmg_calm", cached)
-        return cached  # type: ignore[no-any-return]
+        """The vessel in calm water (one per vessel)."""
+        return vessel.derived("_compiled_mmg_calm", lambda: cls(vessel, Environment()))
 
     def derivs(self, u: float, v: float, r: float, psi: float, n_rps: float,
                delta_rad: float) -> tuple[float, float, float, float, float, float]:

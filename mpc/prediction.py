@@ -33,7 +33,7 @@ from numba.extending import overload
 from numpy.typing import NDArray
 
 from mpc.environment import Environment, wind_table
-from mpc.mmg import model_constants
+from mpc.mmg import PACKED_HULL_PROPELLER_RUDDER, packed_model_constants
 from mpc.vessel import Vessel
 
 __all__ = ["Predictor"]
@@ -50,6 +50,7 @@ _CS_H = 1e-30
  _ETA, _EPS, _KAPPA, _LR, _GM, _GP, _FNK, _OMTR, _OPAH, _XRAH, _UFL,
  _CN, _CE, _WN, _WE,
  _DMAX, _DRATE, _NRATE, _TAU, _NMIN, _NMAXV, _NCONST) = range(60)
+assert _UFL + 1 == PACKED_HULL_PROPELLER_RUDDER  # the shared part of the vector
 
 
 def _atan2(y, x):
@@ -258,19 +259,8 @@ def _roll_sens(c, kx, ky, kn, s0, n0, d0, n_moves, d_moves, move_of_step, step_s
 
 
 def _pack(vessel: Vessel, env: Environment) -> NDArray[np.float64]:
-    c = model_constants(vessel)
     p = np.zeros(_NCONST)
-    p[[_L, _M11, _M22, _M23, _M33, _DET, _MXG, _HXL, _HNL]] = (
-        c.l, c.m11, c.m22, c.m23, c.m33, c.det_inv, c.m_xg, c.hxl, c.hnl)
-    p[_R0:_XVVVV + 1] = c.hull_x
-    p[_YV:_YRRR + 1] = c.hull_y
-    p[_NV:_NRRR + 1] = c.hull_n
-    p[[_DP, _NPROP, _OMTP, _WP0, _XP, _K0, _K1, _K2, _AST, _JMAX, _RD4, _SLIPK]] = (
-        c.d_p, c.n_prop, c.one_m_tp, c.w_p0, c.x_p, c.k0, c.k1, c.k2, c.astern, c.j_max,
-        c.rho_d4, c.slip_k)
-    p[[_ETA, _EPS, _KAPPA, _LR, _GM, _GP, _FNK, _OMTR, _OPAH, _XRAH, _UFL]] = (
-        c.eta, c.eps, c.kappa, c.l_r, c.gam_m, c.gam_p, c.f_n_k, c.one_m_tr, c.one_p_ah,
-        c.xr_ah_xh, c.u_floor)
+    p[:_UFL + 1] = packed_model_constants(vessel)
     cn, ce = env.current_ne_mps()
     wn, we = env.wind_ne_mps()
     p[[_CN, _CE, _WN, _WE]] = cn, ce, wn, we

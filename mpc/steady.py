@@ -45,10 +45,11 @@ class SteadySurge:
 
     @classmethod
     def of(cls, vessel: Vessel, points: int = 48) -> SteadySurge:
-        """Tabulate a vessel (cached on the frozen instance)."""
-        cached = vessel.__dict__.get("_steady_surge")
-        if cached is not None:
-            return cached
+        """Tabulate a vessel (once per vessel)."""
+        return vessel.derived("_steady_surge", lambda: cls._tabulate(vessel, points))
+
+    @classmethod
+    def _tabulate(cls, vessel: Vessel, points: int) -> SteadySurge:
         n_grid = np.linspace(max(vessel.n_min_rps, 0.0), vessel.n_max_rps, points)
         u_top = 3.0 * vessel.service_speed_mps
         u_ss = np.empty(points)
@@ -64,9 +65,7 @@ class SteadySurge:
             slope = (_udot(vessel, u + h, n) - _udot(vessel, max(u - h, 0.0), n)) / (
                 u + h - max(u - h, 0.0))
             tau[i] = min(-1.0 / slope, 600.0) if slope < 0.0 else 600.0
-        table = cls(n_grid, u_ss, tau)
-        object.__setattr__(vessel, "_steady_surge", table)
-        return table
+        return cls(n_grid, u_ss, tau)
 
     def speed(self, n_rps: float) -> float:
         """Steady speed through the water with n held."""
@@ -97,17 +96,14 @@ class Braking:
 
     @classmethod
     def of(cls, vessel: Vessel, points: int = 32) -> Braking:
-        """Tabulate a vessel up to twice its service speed (cached on the frozen instance)."""
-        cached = vessel.__dict__.get("_braking")
-        if cached is not None:
-            return cached
-        u_grid = np.linspace(0.0, 2.0 * vessel.service_speed_mps, points)
-        n_brake = min(vessel.n_min_rps, 0.0)
-        decel = np.array([max(-_udot(vessel, float(u), n_brake), 0.0) if u > 0.0 else 0.0
-                          for u in u_grid])
-        table = cls(u_grid, decel)
-        object.__setattr__(vessel, "_braking", table)
-        return table
+        """Tabulate a vessel up to twice its service speed (once per vessel)."""
+        def tabulate() -> Braking:
+            u_grid = np.linspace(0.0, 2.0 * vessel.service_speed_mps, points)
+            n_brake = min(vessel.n_min_rps, 0.0)
+            decel = [max(-_udot(vessel, float(u), n_brake), 0.0) if u > 0.0 else 0.0
+                     for u in u_grid]
+            return cls(u_grid, np.array(decel))
+        return vessel.derived("_braking", tabulate)
 
     def decel(self, u_mps: NDArray[np.float64] | float) -> NDArray[np.float64]:
         """Deceleration (m/s², ≥ 0) at speed |u|."""

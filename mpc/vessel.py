@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 __all__ = [
     "ASTERN_KT_RATIO_DEFAULT",
@@ -38,6 +39,9 @@ measured pair found in the stored sources, Fossen's Otter USV thrusters (Fossen 
 Handbook of Marine Craft Hydrodynamics and Motion Control, 2nd ed.; MSS ``otter.m``:
 k_neg/k_pos = 0.01289/0.02216), gives 0.58. See docs/ship-model.md, "Astern".
 """
+
+
+_T = TypeVar("_T")
 
 
 class VesselFileError(ValueError):
@@ -146,6 +150,15 @@ class Vessel:
     def kt_j_max(self) -> float:
         """Smallest positive advance ratio where K_T(J) = 0: the end of the curve's valid range."""
         return _first_positive_root(self.kt_k0, self.kt_k1, self.kt_k2)
+
+    def derived(self, key: str, build: Callable[[], _T]) -> _T:
+        """A value worked out from this vessel once (model constants, compiled model, steady
+        and braking tables), kept on the frozen instance outside its fields under ``key``."""
+        value = self.__dict__.get(key)
+        if value is None:
+            value = build()
+            object.__setattr__(self, key, value)
+        return value  # type: ignore[no-any-return]
 
     def scaled(self, lam: float, name: str | None = None) -> Vessel:
         """Froude-scale by 1:lam (lam > 1 gives a smaller model); non-dimensional terms kept."""
