@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import time
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -191,11 +192,13 @@ def test_missing_devices_start_report_retry_and_refuse_to_arm(tmp_path: Path) ->
         task = asyncio.create_task(daemon.run(install_signals=False))
         await asyncio.sleep(30.0)
         # A failed open of a serial device runs in a thread while virtual time moves on, so
-        # on a loaded machine fewer retries fit in the first 30 s: wait (bounded) for them.
-        deadline = asyncio.get_running_loop().time() + 120.0
+        # on a loaded machine fewer retries fit in the first 30 s: wait for them, bounded in
+        # wall time (virtual seconds pass in microseconds, and give the threads no time).
+        wall_deadline = time.monotonic() + 60.0
         while (any(link.open_failures < 3 for link in daemon.links.values())
-               and asyncio.get_running_loop().time() < deadline):
+               and time.monotonic() < wall_deadline):
             await asyncio.sleep(1.0)
+            time.sleep(0.01)  # real time for the opens running in threads
         refusal = daemon.core.request_arm(True, force=False)
         daemon.request_stop()
         return await task, refusal
