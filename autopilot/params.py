@@ -153,6 +153,8 @@ PARAMS: tuple[ParamSpec, ...] = (
        "current (set and drift) observer gain, 0 = off (D25)", "bompc.current_gain"),
     _f("MPC_YAW_K", "", 0.0, 1.0, _MPC.yaw_bias_gain,
        "yaw-moment observer gain, 0 = off (D25)", "bompc.yaw_bias_gain"),
+    _i("MPC_FLOOR_WTR", "", 0, 1, int(_MPC.water_speed_floor),
+       "1: zero-thrust floor at the speed through the water (D33)", "bompc.water_speed_floor"),
     _i("MPC_REG_DWELL", "steps", 0, 600, _MPC.regime_dwell_steps,
        "least steps between two ahead/astern switches (D20)", "bompc.regime_dwell_steps"),
     _i("MPC_NP", "steps", 1, 100, _MPC.n_p, "prediction horizon N_P", "bompc.n_p",

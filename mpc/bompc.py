@@ -126,6 +126,11 @@ class BompcParams:
     the paper; D25)."""
     zero_thrust_floor: bool = True
     """Keep n at or above the rev/s where the propeller starts to give thrust (the trap)."""
+    water_speed_floor: bool = False
+    """Put that floor at the speed through the water (D33): over the ground less the current
+    along the ship, the model's and the surge disturbance's steady shift b·τ_u(n) read as
+    one. Off: at the speed over the ground, which in a following current asks for thrust
+    where the propeller should idle."""
     n_sensitivity: str = "one_sided"
     """How the QP reads the rollout's sensitivity to n (D29): "one_sided", a finite difference
     taken into the regime (astern downwards, ahead upwards unless at n_max), which at the
@@ -274,8 +279,10 @@ class Bompc:
         mem = self._mem
         assert mem is not None
         p = self.params
-        lim = limits(self.vessel, p, own.u_mps if math.isfinite(own.u_mps) else 0.0)
         self._update_prediction_errors(own, mem)
+        u_floor = (self._water_speed(own, mem) if p.water_speed_floor
+                   else own.u_mps if math.isfinite(own.u_mps) else 0.0)
+        lim = limits(self.vessel, p, u_floor)
         tgt = predict_target(target, p.n_p, p.t_c_s)
         roll: _Rollout | None = None
         inputs = (own.x_m, own.y_m, own.psi_rad, own.u_mps, own.v_mps, own.r_rad_s, own.n_rps,
@@ -396,6 +403,20 @@ class Bompc:
         if not math.isfinite(float(out[:, 0].sum() + out[:, 2].sum())):
             raise ArithmeticError("non-finite own-ship rollout")
         return _Rollout(out[:, 0], out[:, 1], out[:, 2], out[:, 3], out[:, 4], out[:, 5])
+
+    def _water_speed(self, own: OwnShip, mem: _Memory) -> float:
+        """The surge speed through the water the propeller sees, for the zero-thrust floor
+        (D11, D33): over the ground less the current along the ship, the model's
+        (environment and observer) and the surge disturbance's steady speed shift
+        b·τ_u(n) (D12) read as one. 0 without a finite speed."""
+        if not math.isfinite(own.u_mps):
+            return 0.0
+        u_w = own.u_mps - mem.surge_bias_mps2 * self._steady.tau(mem.n_cmd)
+        if math.isfinite(own.psi_rad):
+            cn, ce = mem.current_ne_mps
+            env_n, env_e = self.env.current_ne_mps()
+            u_w -= (cn + env_n) * math.cos(own.psi_rad) + (ce + env_e) * math.sin(own.psi_rad)
+        return u_w if math.isfinite(u_w) else own.u_mps
 
     def _start(self, own: OwnShip) -> NDArray[np.float64]:
         return np.array([own.u_mps, own.v_mps, own.r_rad_s, own.x_m, own.y_m, own.psi_rad])
