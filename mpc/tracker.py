@@ -43,6 +43,8 @@ growing as the models say; `TrackEstimate.coasting` is set once the last fix is 
 from __future__ import annotations
 
 import math
+from collections import deque
+from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -809,6 +811,29 @@ RADAR_VELOCITY_STD_MPS = 0.5
 velocity is less certain: at the start and after a restart."""
 
 
+IMM_SPEED_RATE_WINDOW_S = 30.0
+"""The IMM's track reports its speed rate as the least-squares slope of its speed at the
+fixes of this last window (its models carry no along-track acceleration: without it a
+slowing target is forecast at constant speed, D31)."""
+IMM_SPEED_RATE_MIN_FIXES = 3
+IMM_SPEED_RATE_MAX_MPS2 = 1.0
+"""The slope is clipped to ± this (the Singer filter's `speed_rate_max_mps2`)."""
+
+
+def _slope(points: Iterable[tuple[float, float]]) -> float | None:
+    """Least-squares slope of (t, y) points; None with fewer than two distinct times."""
+    pts = list(points)
+    n = len(pts)
+    if n < 2:
+        return None
+    t_mean = sum(p[0] for p in pts) / n
+    y_mean = sum(p[1] for p in pts) / n
+    stt = sum((p[0] - t_mean) ** 2 for p in pts)
+    if stt <= 0.0:
+        return None
+    return sum((p[0] - t_mean) * (p[1] - y_mean) for p in pts) / stt
+
+
 def _num(v: object) -> float | None:
     return (float(v) if isinstance(v, int | float) and not isinstance(v, bool)
             and math.isfinite(v) else None)
@@ -848,6 +873,8 @@ class TargetFeed:
         self.unusable = 0
         """Reports with no usable position (absurd, or no own ship / origin to place them)."""
         self._held_course = 0.0
+        self._speeds: deque[tuple[float, float]] = deque()
+        """(t, speed) of the IMM's track at its last fixes (`IMM_SPEED_RATE_WINDOW_S`)."""
 
     def measurement(self, report: object, own_xy: tuple[float, float] | None,
                     to_ned: object = None) -> Measurement | None:
@@ -918,7 +945,23 @@ class TargetFeed:
             self.unusable += 1
             return False
         self._last_fix_t = t
-        return self.tracker.update(meas)
+        taken = self.tracker.update(meas)
+        if taken and self.imm is not None:
+            est = self.imm.estimate(t)
+            if est is not None:
+                self._speeds.append((t, est.speed_mps))
+            while self._speeds and self._speeds[0][0] < t - IMM_SPEED_RATE_WINDOW_S:
+                self._speeds.popleft()
+        return taken
+
+    def _imm_speed_rate(self) -> float:
+        """The IMM track's speed rate: the slope of its speed over the last fixes, or 0."""
+        if len(self._speeds) < IMM_SPEED_RATE_MIN_FIXES:
+            return 0.0
+        rate = _slope(self._speeds)
+        if rate is None or not math.isfinite(rate):
+            return 0.0
+        return max(-IMM_SPEED_RATE_MAX_MPS2, min(IMM_SPEED_RATE_MAX_MPS2, rate))
 
     def track(self, t_s: float, *, with_forecast: bool = True) -> TargetTrack | None:
         """The target at ``t_s`` as the controller takes it (None before a track exists)."""
@@ -947,7 +990,7 @@ class TargetFeed:
             return TargetTrack(t_s, px, py, self._held_course, speed, 0.0, 0.0,
                                covariance=cov, forecast=fc, coasting=est.coasting)
         self._held_course = math.atan2(ve, vn)
-        return TargetTrack(t_s, px, py, self._held_course, speed, 0.0, turn,
+        return TargetTrack(t_s, px, py, self._held_course, speed, self._imm_speed_rate(), turn,
                            covariance=cov, forecast=fc, coasting=est.coasting)
 
 

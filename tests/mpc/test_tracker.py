@@ -180,3 +180,26 @@ def test_after_a_dropout_in_a_turn_the_first_fix_is_a_turn_not_a_faster_target()
                     assert est.speed_mps == pytest.approx(traj.state(t_fix).speed_mps, abs=2.5)
                     checked += 1
         assert checked == len(drops) and tr.counts.restarts == 0
+
+
+def _radar_track(accel_mps2: float, seconds: float) -> TargetFeed:
+    """An IMM feed of a 0.4 Hz radar on a target running north from 7 m/s at a constant
+    along-track acceleration (own ship still at the origin; noise-free fixes)."""
+    feed = TargetFeed("radar", period_s=2.5, tracker="imm")
+    for k in range(int(seconds / 2.5) + 1):
+        t = 2.5 * k
+        north = 400.0 + 7.0 * t + 0.5 * accel_mps2 * t * t
+        feed.update(TargetObservation(t=t, source="radar", target_id="1", range_m=north,
+                                      bearing_rad=0.0), (0.0, 0.0), None)
+    return feed
+
+
+def test_the_imm_track_reports_a_slowing_target_s_speed_rate() -> None:
+    """The IMM's models carry no along-track acceleration; its track's speed rate is the
+    slope of its speed over the last fixes, so a target slowing at 0.05 m/s² is forecast to
+    slow (Eq. 4), not at a constant speed, and a steady one is not."""
+    slowing = _radar_track(-0.05, 80.0).track(80.0)
+    steady = _radar_track(0.0, 80.0).track(80.0)
+    assert slowing is not None and steady is not None
+    assert slowing.speed_rate_mps2 == pytest.approx(-0.05, abs=0.02)
+    assert abs(steady.speed_rate_mps2) < 0.005
