@@ -36,7 +36,7 @@ from mpc.environment import Environment, wind_table
 from mpc.mmg import PACKED_HULL_PROPELLER_RUDDER, packed_model_constants
 from mpc.vessel import Vessel
 
-__all__ = ["Predictor"]
+__all__ = ["Horizon", "Predictor"]
 
 _CS_H = 1e-30
 """Complex step (the derivative is Im(y)/h exactly; h only has to keep h² below round-off)."""
@@ -294,6 +294,35 @@ class Horizon:
         mos = np.minimum(np.arange(steps), moves - 1)
         return cls(np.full(steps, float(step_s)), np.full(steps, int(substeps), dtype=np.int64),
                    mos.astype(np.int64))
+
+    @classmethod
+    def long(cls, steps: int, step_s: float, substeps: int, moves: int, tail_steps: int,
+             tail_step_s: float, tail_substeps: int, tail_moves: int) -> Horizon:
+        """A head of ``steps`` equal steps with ``moves`` moves (as ``uniform``), then a tail
+        of ``tail_steps`` steps of ``tail_step_s`` (each of ``tail_substeps`` RK4 substeps)
+        whose moves are blocked: ``tail_moves`` moves, each held over consecutive tail steps
+        (the first ones get the extra step when the division is not even)."""
+        if tail_steps < 1 or not 1 <= tail_moves <= tail_steps:
+            raise ValueError(f"a tail needs 1 ≤ tail_moves ≤ tail_steps, got {tail_moves} "
+                             f"moves over {tail_steps} steps")
+        head = cls.uniform(steps, step_s, substeps, moves)
+        tail_mos = moves + (np.arange(tail_steps) * tail_moves) // tail_steps
+        return cls(np.concatenate([head.step_s, np.full(tail_steps, float(tail_step_s))]),
+                   np.concatenate([head.substeps,
+                                   np.full(tail_steps, int(tail_substeps), dtype=np.int64)]),
+                   np.concatenate([head.move_of_step, tail_mos]).astype(np.int64))
+
+    @property
+    def end_s(self) -> NDArray[np.float64]:
+        """Time (s) at the end of each step, from the start of the horizon."""
+        return np.cumsum(self.step_s)
+
+    @property
+    def move_start_s(self) -> NDArray[np.float64]:
+        """Time (s) at which each move takes over (move 0 at 0)."""
+        starts = np.concatenate([[0.0], self.end_s[:-1]])
+        first = np.searchsorted(self.move_of_step, np.arange(self.moves))
+        return starts[first]
 
 
 class Predictor:
