@@ -262,3 +262,26 @@ def predict_target(track: TargetTrack, n_steps: int, dt_s: float) -> TargetPredi
         v[j + 1] = max(0.0, v[j] + track.speed_rate_mps2 * dt_s)
         c[j + 1] = c[j] + track.turn_rate_rad_s * dt_s
     return TargetPrediction(x, y, c, v)
+
+
+
+def predict_target_steps(track: TargetTrack, step_s: NDArray[np.float64], max_dt_s: float,
+                         hold_after_s: float = math.inf) -> TargetPrediction:
+    """Eq. 4 over steps of the given lengths (s), each integrated in equal parts of at most
+    ``max_dt_s`` (equal steps of ``max_dt_s`` give ``predict_target``'s numbers). From
+    ``hold_after_s`` on the speed rate and turn rate are taken as zero, course and speed
+    held: a long horizon does not extrapolate a turn past what a track can tell."""
+    parts = np.maximum(1, np.ceil(step_s / max_dt_s - 1e-9).astype(np.int64))
+    dt = np.repeat(step_s / parts, parts)
+    t_start = np.concatenate([[0.0], np.cumsum(dt)[:-1]])
+    live = np.minimum(t_start, hold_after_s)
+    c = track.course_rad + track.turn_rate_rad_s * live
+    v = np.maximum(0.0, track.speed_mps + track.speed_rate_mps2 * live)
+    ends = np.cumsum(parts)
+    t_end = np.minimum(np.cumsum(dt)[ends - 1], hold_after_s)
+    x = np.concatenate([[track.x_m], track.x_m + np.cumsum(v * np.cos(c) * dt)[ends - 1]])
+    y = np.concatenate([[track.y_m], track.y_m + np.cumsum(v * np.sin(c) * dt)[ends - 1]])
+    course = np.concatenate([[track.course_rad], track.course_rad + track.turn_rate_rad_s * t_end])
+    speed = np.concatenate([[track.speed_mps],
+                            np.maximum(0.0, track.speed_mps + track.speed_rate_mps2 * t_end)])
+    return TargetPrediction(x, y, course, speed)
