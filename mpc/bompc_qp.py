@@ -92,8 +92,13 @@ class Bounds:
     rate_h_d: NDArray[np.float64]
 
 
-def bounds(n_prev: float, d_prev: float, lim: Limits, nc: int) -> Bounds:
-    """Box for the first move; with N_C > 1, the rate limits between moves as G z ≤ h."""
+def bounds(n_prev: float, d_prev: float, lim: Limits, nc: int,
+           gaps: NDArray[np.float64] | None = None) -> Bounds:
+    """Box for the first move; with N_C > 1, the rate limits between moves as G z ≤ h.
+
+    ``gaps`` (nc − 1) are the times between consecutive moves' starts in T_c (None: all 1),
+    for a horizon whose later moves are blocked over several steps (D33).
+    """
     n_lo, n_hi = lim.n_box(n_prev)
     d_lo, d_hi = lim.d_box(d_prev)
     lb_n = np.full(nc, lim.n_min)
@@ -107,8 +112,9 @@ def bounds(n_prev: float, d_prev: float, lim: Limits, nc: int) -> Bounds:
         diff[np.arange(nc - 1), np.arange(1, nc)] = 1.0
         diff[np.arange(nc - 1), np.arange(nc - 1)] = -1.0
         rate_g = np.vstack([diff, -diff])
+    g_t = np.ones(nc - 1) if gaps is None else np.asarray(gaps, dtype=float)
     return Bounds(lb_n, ub_n, lb_d, ub_d, rate_g,
-                  np.full(2 * (nc - 1), lim.dn_max), np.full(2 * (nc - 1), lim.dd_max))
+                  np.tile(lim.dn_max * g_t, 2), np.tile(lim.dd_max * g_t, 2))
 
 
 def move_terms(nc: int, prev: float, weight: float, scale: float
@@ -139,11 +145,13 @@ def _move_structure(nc: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
 def solve_travel(big_p: NDArray[np.float64], big_c: NDArray[np.float64],
                  lb: NDArray[np.float64], ub: NDArray[np.float64],
                  g: NDArray[np.float64] | None, h: NDArray[np.float64] | None,
-                 blocks: list[tuple[float, float, float]], solve: QpSolve
+                 blocks: list[tuple[float, float | NDArray[np.float64], float]],
+                 solve: QpSolve
                  ) -> NDArray[np.float64]:
     """min ½zᵀPz + cᵀz + Σ_blocks λ Σ|Δz_i| over the box and rates, as a QP (D22).
 
-    z is one block of N_C moves per actuator, each block with (prev, rate, λ). The
+    z is one block of N_C moves per actuator, each block with (prev, rate, λ); rate is
+    one largest change for every move, or one per move (blocked moves, D33). The
     travel term is split into up and down moves, Δz = a − b with a, b ≥ 0, so that
     z = prev + T(a − b) (T: lower-triangular ones) and λ Σ(a + b) is linear. A first
     move's box is a box on (a_0, b_0); later moves' rates are boxes on (a_i, b_i) and
@@ -162,7 +170,8 @@ def solve_travel(big_p: NDArray[np.float64], big_c: NDArray[np.float64],
     for i, (prev, rate, lam) in enumerate(blocks):
         rw = 2 * i * nc
         prev_z[i * nc:(i + 1) * nc] = prev
-        w_ub[rw:rw + 2 * nc] = rate
+        w_ub[rw:rw + nc] = rate
+        w_ub[rw + nc:rw + 2 * nc] = rate
         lam_w[rw:rw + 2 * nc] = max(lam, 0.0)
         lo, hi = lb[i * nc], ub[i * nc]
         w_lb[rw], w_ub[rw] = max(0.0, lo - prev), max(0.0, hi - prev)
