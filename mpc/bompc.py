@@ -57,10 +57,10 @@ from mpc.guidance import (
     wrap_pi,
     wrap_pi_array,
 )
-from mpc.integrate import IntegrationStepError, check_step
+from mpc.integrate import IntegrationStepError, check_step, max_stable_step
 from mpc.prediction import Horizon, Predictor
 from mpc.steady import Braking, SteadySurge
-from mpc.target_filter import TargetPrediction, predict_target
+from mpc.target_filter import TargetPrediction, predict_target, predict_target_steps
 from mpc.types import OwnShip, Setpoint, StepStatus, TargetTrack
 from mpc.vessel import Vessel
 
@@ -93,6 +93,29 @@ class BompcParams:
     """After a switch, the regime is kept at least this many steps (no chattering, D20, D29)."""
     n_p: int = 10
     n_c: int = 1
+    tail_steps: int = 0
+    """The long horizon (D33): steps after the N_P steps of T_c, each of
+    ``tail_step_hull_times`` (0: no tail, the paper's horizon)."""
+    tail_step_hull_times: float = 1.0
+    """Length of one tail step in hull times L_pp / U_service (the 5415: 15.3 s, the 2 m
+    model 1.82 s), so that the tail spans the same share of the hull's dynamics at any scale."""
+    tail_moves: int = 1
+    """Moves of n and δ over the tail, blocked: each held over consecutive tail steps."""
+    tail_substep_hull_times: float = 0.34
+    """Longest RK4 substep in the tail, in hull times (the 5415: 5.2 s)."""
+    tail_objective: str = "range"
+    """What the tail's rows track (D33): "range", (range − d_b) / τ at each tail step's end
+    (the quantity the range law is after, so it need not be re-derived along the rollout);
+    or "speed", u_h from the guidance along the nominal rollout, as the head does."""
+    tail_weight: float = 0.1
+    """Weight of a tail step's row (range or speed) per T_c of its length (1: the same time
+    integral as the head's speed rows)."""
+    tail_heading_weight: float = 0.0
+    """Weight of a tail step's heading error per T_c of its length (0: the heading objective
+    is the head's, and the tail's rudder moves only pay r2 and their moves)."""
+    target_hold_hull_times: float = 2.0
+    """Along the tail, the target's predicted turn and speed rates stop at this time, in hull
+    times (the 5415: 31 s, the tracker's forecast span): course and speed held beyond."""
     h_u: float = 0.3
     """Eq. 8: gain on the last surge prediction error."""
     h_psi: float = 0.3
@@ -143,16 +166,27 @@ class BompcParams:
     def __post_init__(self) -> None:
         if self.n_c < 1 or self.n_p < 1 or self.n_c > self.n_p:
             raise ValueError(f"BOMPC needs 1 ≤ N_C ≤ N_P, got N_C={self.n_c} N_P={self.n_p}")
+        if self.tail_steps < 0 or (self.tail_steps > 0
+                                   and not 1 <= self.tail_moves <= self.tail_steps):
+            raise ValueError("BOMPC's tail needs 1 ≤ tail_moves ≤ tail_steps, got "
+                             f"{self.tail_moves} moves over {self.tail_steps} steps")
+        if self.tail_steps > 0 and min(self.tail_step_hull_times,
+                                       self.tail_substep_hull_times) <= 0.0:
+            raise ValueError("BOMPC's tail steps and substeps must be > 0")
         if not 0.0 < self.regime_hysteresis <= 1.0:
             raise ValueError(f"regime_hysteresis must be in (0, 1], got {self.regime_hysteresis}")
         if self.n_sensitivity not in ("one_sided", "exact"):
             raise ValueError("n_sensitivity must be 'one_sided' or 'exact', "
                              f"got {self.n_sensitivity!r}")
+        if self.tail_objective not in ("range", "speed"):
+            raise ValueError("tail_objective must be 'range' or 'speed', "
+                             f"got {self.tail_objective!r}")
         if self.coupling not in ("decoupled", "joint"):
             raise ValueError(f"coupling must be 'decoupled' or 'joint', got {self.coupling!r}")
         if min(self.q1, self.r1, self.q2, self.r2, self.r1_move, self.r2_move,
                self.r1_travel, self.r2_travel, self.q_terminal, self.regime_travel_weight,
-               self.regime_dwell_steps) < 0.0:
+               self.regime_dwell_steps, self.tail_weight, self.tail_heading_weight,
+               self.target_hold_hull_times) < 0.0:
             raise ValueError("BOMPC weights must be ≥ 0")
 
 
@@ -191,6 +225,9 @@ class _Memory:
     e_pu: float = 0.0
     e_ppsi: float = 0.0
     failures: int = 0
+    plan_n: NDArray[np.float64] | None = None
+    """The last step's moves of n and δ (the long horizon's warm start, D33), or None."""
+    plan_d: NDArray[np.float64] | None = None
 
 
 @dataclass(slots=True)
@@ -205,6 +242,9 @@ class StepContext:
     mem: _Memory
     lim: Limits
     info: dict[str, float]
+    range_ref: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None = None
+    """With a range-tracking tail (D33): the target's predicted north, east (m) and d_b (m)
+    at the end of each tail step."""
 
 
 __all__ = ["Bompc", "BompcParams", "Limits", "StepContext", "solve_box_qp"]
@@ -231,7 +271,9 @@ class Bompc:
         self._mem: _Memory | None = None
         self._pred: Predictor | None = None
         self._predictor()  # compile (or load) the prediction now, not in the first step
-        self._horizons: dict[tuple[int, float, int, int, float], Horizon] = {}
+        self._horizons: dict[tuple[object, ...], Horizon] = {}
+        self._row_w: tuple[Horizon, tuple[float, float],
+                           tuple[NDArray[np.float64], NDArray[np.float64]]] | None = None
         self.last_error = ""
         """Why the last held step failed (empty when it did not)."""
 
@@ -276,7 +318,11 @@ class Bompc:
         p = self.params
         lim = limits(self.vessel, p, own.u_mps if math.isfinite(own.u_mps) else 0.0)
         self._update_prediction_errors(own, mem)
-        tgt = predict_target(target, p.n_p, p.t_c_s)
+        if p.tail_steps > 0:  # the long horizon (D33)
+            tgt = predict_target_steps(target, self._qp_horizon().step_s, p.t_c_s,
+                                       p.target_hold_hull_times * self._hull_time_s())
+        else:
+            tgt = predict_target(target, p.n_p, p.t_c_s)
         roll: _Rollout | None = None
         inputs = (own.x_m, own.y_m, own.psi_rad, own.u_mps, own.v_mps, own.r_rad_s, own.n_rps,
                   own.delta_rad, target.x_m, target.y_m, target.course_rad, target.speed_mps,
@@ -302,6 +348,7 @@ class Bompc:
             # A failed solve never reaches the actuators: hold the last safe command.
             n_new, d_new, status = mem.n_cmd, mem.d_cmd, StepStatus.HELD
             mem.failures += 1
+            mem.plan_n = mem.plan_d = None
         if roll is None or status is StepStatus.HELD:
             try:
                 roll = self._rollout(own, n_new, d_new, 1)
@@ -379,14 +426,16 @@ class Bompc:
     # ---- prediction ------------------------------------------------------------------
     def _rollout(self, own: OwnShip, n_cmd: float | NDArray[np.float64],
                  d_cmd: float | NDArray[np.float64], steps: int,
-                 step_s: float | None = None) -> _Rollout:
-        """Eq. 5-7, 12-14: own ship over ``steps`` of T_c by RK4, actuators following.
+                 step_s: float | None = None, hz: Horizon | None = None) -> _Rollout:
+        """Eq. 5-7, 12-14: own ship over ``steps`` of T_c by RK4, actuators following (or
+        over the horizon ``hz``, ``steps`` then unused).
 
         Commands are scalars (held, N_C = 1) or arrays of N_C moves, the last held.
         """
         n_seq = np.atleast_1d(np.asarray(n_cmd, dtype=float))
         d_seq = np.atleast_1d(np.asarray(d_cmd, dtype=float))
-        hz = self._horizon(steps, step_s, max(n_seq.size, d_seq.size))
+        if hz is None:
+            hz = self._horizon(steps, step_s, max(n_seq.size, d_seq.size))
         if n_seq.size < hz.moves:
             n_seq = np.full(hz.moves, n_seq[-1])
         if d_seq.size < hz.moves:
@@ -396,6 +445,11 @@ class Bompc:
         if not math.isfinite(float(out[:, 0].sum() + out[:, 2].sum())):
             raise ArithmeticError("non-finite own-ship rollout")
         return _Rollout(out[:, 0], out[:, 1], out[:, 2], out[:, 3], out[:, 4], out[:, 5])
+
+    def _qp_rollout(self, own: OwnShip, n_moves: NDArray[np.float64],
+                    d_moves: NDArray[np.float64]) -> _Rollout:
+        """The rollout over the QP's horizon (N_P steps of T_c, or the long one)."""
+        return self._rollout(own, n_moves, d_moves, self.params.n_p, hz=self._qp_horizon())
 
     def _start(self, own: OwnShip) -> NDArray[np.float64]:
         return np.array([own.u_mps, own.v_mps, own.r_rad_s, own.x_m, own.y_m, own.psi_rad])
@@ -424,6 +478,84 @@ class Bompc:
             self._horizons[key] = hz
         return hz
 
+    # ---- the QP's horizon (D33) --------------------------------------------------------
+    def _hull_time_s(self) -> float:
+        """The hull's time unit L_pp / U_service (s): what the tail's lengths are given in."""
+        return self.vessel.lpp_m / self.vessel.service_speed_mps
+
+    def _moves(self) -> int:
+        """Moves of each actuator in the QP: N_C, plus the tail's blocked ones."""
+        p = self.params
+        return p.n_c + (p.tail_moves if p.tail_steps > 0 else 0)
+
+    def _qp_horizon(self) -> Horizon:
+        """N_P steps of T_c with N_C moves; with a tail (D33), then ``tail_steps`` steps of
+        ``tail_step_hull_times`` whose ``tail_moves`` moves are blocked."""
+        p = self.params
+        if p.tail_steps == 0:
+            return self._horizon(p.n_p, None, p.n_c)
+        key = ("long", p.n_p, p.n_c, p.t_c_s, self._substeps, p.tail_steps,
+               p.tail_step_hull_times, p.tail_moves, p.tail_substep_hull_times)
+        hz = self._horizons.get(key)
+        if hz is None:
+            step_s = p.tail_step_hull_times * self._hull_time_s()
+            sub_s = min(p.tail_substep_hull_times * self._hull_time_s(),
+                        max_stable_step(self.vessel))
+            m = max(1, math.ceil(step_s / sub_s - 1e-9))
+            hz = Horizon.long(p.n_p, p.t_c_s, self._substeps, p.n_c, p.tail_steps, step_s, m,
+                              p.tail_moves)
+            self._horizons[key] = hz
+        return hz
+
+    def _row_weights(self) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """√ of each step's weight on its speed (or range) and heading rows: 1 in the head;
+        √(tail_weight · step / T_c) and √(tail_heading_weight · step / T_c) in the tail
+        (None without a tail: all 1)."""
+        p = self.params
+        if p.tail_steps == 0:
+            return None
+        hz = self._qp_horizon()
+        key = (p.tail_weight, p.tail_heading_weight)
+        if self._row_w is None or self._row_w[0] is not hz or self._row_w[1] != key:
+            w_u, w_psi = np.ones(hz.steps), np.ones(hz.steps)
+            w_u[p.n_p:] = np.sqrt(p.tail_weight * hz.step_s[p.n_p:] / p.t_c_s)
+            w_psi[p.n_p:] = np.sqrt(p.tail_heading_weight * hz.step_s[p.n_p:] / p.t_c_s)
+            self._row_w = (hz, key, (w_u, w_psi))
+        return self._row_w[2]
+
+    def _terminal_at(self) -> tuple[int, int]:
+        """The move and step of the terminal row (D13): the last ones; with a tail, the
+        head's (D33: the head's last move keeps its anchor on the steady speed)."""
+        p = self.params
+        if p.tail_steps > 0:
+            return p.n_c - 1, p.n_p - 1
+        return -1, -1
+
+    def _move_gaps(self) -> NDArray[np.float64] | None:
+        """Time between consecutive moves' starts, in T_c (None without a tail: all 1)."""
+        if self.params.tail_steps == 0:
+            return None
+        return np.diff(self._qp_horizon().move_start_s) / self.params.t_c_s
+
+    def _initial_moves(self, mem: _Memory, nc: int
+                       ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The moves the step linearises about first: the last command held; with a tail,
+        the tail's moves are the last step's plan shifted by T_c (warm start), or, with no
+        plan, n held and δ at the standing rudder (a held rudder would circle the tail)."""
+        p = self.params
+        n = np.full(nc, mem.n_cmd)
+        d = np.full(nc, mem.d_cmd)
+        if p.tail_steps == 0:
+            return n, d
+        if mem.plan_n is not None and mem.plan_d is not None and mem.plan_n.size == nc:
+            starts = self._qp_horizon().move_start_s
+            idx = np.searchsorted(starts, starts + p.t_c_s, side="right") - 1
+            n[p.n_c:] = mem.plan_n[idx[p.n_c:]]
+            d[p.n_c:] = mem.plan_d[idx[p.n_c:]]
+        else:
+            d[p.n_c:] = mem.d_trim
+        return n, d
+
     # ---- objectives --------------------------------------------------------------------
     def _references(self, nominal: _Rollout, tgt: TargetPrediction
                     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
@@ -447,17 +579,27 @@ class Bompc:
         us = self.vessel.service_speed_mps
         e_u = np.empty(u_h.size + 1)
         e_u[:-1] = (roll.u[1:] + p.h_u * mem.e_pu - u_h) / us  # Eq. 8-9
+        if ctx.range_ref is not None:
+            # The tail tracks the range itself (D33): (range − d_b) / τ, a closing speed.
+            tx, ty, d_b = ctx.range_ref
+            rng = np.hypot(tx - roll.x[p.n_p + 1:], ty - roll.y[p.n_p + 1:])
+            e_u[p.n_p:-1] = (rng - d_b) / (self.guidance.range_time_constant_s * us)
         # Steady speed with the observed disturbance: u_ss(n) + a_d·τ_u(n) through the water.
-        n_last = float(n_moves[-1])
+        km, kj = self._terminal_at()
+        n_last = float(n_moves[km])
         u_ss = self._steady.speed(n_last) + mem.surge_bias_mps2 * self._steady.tau(n_last)
         # ...through the water: over the ground add the current along the final heading (D25).
         cn, ce = mem.current_ne_mps
         env_n, env_e = self.env.current_ne_mps()
-        psi_n = float(roll.psi[-1])
+        psi_n = float(roll.psi[kj + 1])
         u_ss += (cn + env_n) * math.cos(psi_n) + (ce + env_e) * math.sin(psi_n)
-        e_u[-1] = terminal_scale(p) * (u_ss - float(u_h[-1])) / us
+        e_u[-1] = terminal_scale(p) * (u_ss - float(u_h[kj])) / us
         psi_c = roll.psi[1:] + p.h_psi * mem.e_ppsi  # Eq. 15 with e_pΨ(k-1)
         e_psi = wrap_pi_array(psi_c - psi_h)  # Eq. 16, wrapped to (-π, π]
+        w = self._row_weights()
+        if w is not None:  # the tail's rows weigh by their length (D33)
+            e_u[:-1] *= w[0]
+            e_psi *= w[1]
         return e_u, e_psi
 
     # ---- QP construction and solve -------------------------------------------------------
@@ -473,10 +615,9 @@ class Bompc:
         mpc.bompc_regime).
         """
         p = self.params
-        nc = p.n_c
-        n = np.full(nc, mem.n_cmd)
-        d = np.full(nc, mem.d_cmd)
-        roll = self._rollout(own, n, d, p.n_p)
+        nc = self._moves()
+        n, d = self._initial_moves(mem, nc)
+        roll = self._qp_rollout(own, n, d)
         psi_h, u_h, d_b = self._references(roll, tgt)
         info: dict[str, float] = {
             "d_opt_m": float(d_b[0]), "psi_h_rad": float(psi_h[0]), "u_h_mps": float(u_h[0]),
@@ -484,6 +625,8 @@ class Bompc:
             "astern": 0.0,
         }
         ctx = StepContext(own, psi_h, u_h, mem, lim, info)
+        if p.tail_steps > 0 and p.tail_objective == "range":
+            ctx.range_ref = (tgt.x_m[p.n_p + 1:], tgt.y_m[p.n_p + 1:], d_b[p.n_p:])
         e_u, _ = self._errors(ctx, roll, n)
         if lim.n_min >= 0.0:
             mem.astern = False
@@ -491,7 +634,7 @@ class Bompc:
         mem.steps += 1
         if (lim.n_min < 0.0 and mem.steps % REGIME_CHECK_EVERY == 0
                 and mem.steps - mem.switched_at >= p.regime_dwell_steps
-                and (mem.astern or float(np.mean(e_u[:-1])) > 0.02
+                and (mem.astern or float(np.mean(e_u[:p.n_p])) > 0.02
                      or mem.n_cmd < lim.n_floor)):
             trim = self._trim(ctx)
             if mem.astern:
@@ -510,10 +653,12 @@ class Bompc:
                 mem.astern = not mem.astern
                 mem.switched_at = mem.steps
                 first = np.full(nc, switch_plan[0])
-                best = (first, best[1], self._rollout(own, first, best[1], p.n_p), best[3])
+                best = (first, best[1], self._qp_rollout(own, first, best[1]), best[3])
         info["astern"] = 1.0 if mem.astern else 0.0
         n_best, d_best, roll_best, cost = best
         info["cost"] = cost
+        if p.tail_steps > 0:
+            mem.plan_n, mem.plan_d = n_best.copy(), d_best.copy()
         return float(n_best[0]), float(d_best[0]), roll_best, info
 
     def _in_regime(self, ctx: StepContext, n: NDArray[np.float64], d: NDArray[np.float64],
@@ -522,10 +667,10 @@ class Bompc:
                               NDArray[np.float64]]:
         """The step inside the current regime, and the propeller plan it stands for."""
         p = self.params
-        nc = p.n_c
+        nc = self._moves()
         mem, lim = ctx.mem, ctx.lim
         lo, hi = lim.n_rate_box(mem.n_cmd)
-        box = bounds(float(n[0]), float(d[0]), lim, nc)
+        box = bounds(float(n[0]), float(d[0]), lim, nc, self._move_gaps())
         if mem.astern:
             if lo > 0.0:  # still crossing the dead zone downwards: keep descending
                 plan = ramp_plan(mem.n_cmd, lim, True, self._trim(ctx), p.n_p)
@@ -540,22 +685,31 @@ class Bompc:
         elif hi < lim.n_floor:  # crossing the dead zone upwards: keep climbing
             plan = ramp_plan(mem.n_cmd, lim, False, self._trim(ctx), p.n_p)
             return self._ramp_step(ctx, plan, d), plan
+        elif p.tail_steps > 0:
+            # AHEAD: the later moves stay where the propeller gives thrust (the trap of D11).
+            lb_n = box.lb_n.copy()
+            lb_n[1:] = np.maximum(lb_n[1:], min(lim.n_floor, lim.n_max))
+            box = replace(box, lb_n=lb_n)
         best = self._sqp(ctx, n, d, roll, box)
         return best, best[0]
 
     def _trim(self, ctx: StepContext) -> float:
         """The ahead rev/s that holds u_h at the horizon's end (at least the floor)."""
         lim = ctx.lim
-        return max(lim.n_floor, min(lim.n_max, self._steady.propeller_for(float(ctx.u_h[-1]))))
+        u_end = float(ctx.u_h[self.params.n_p - 1])  # the head's end (D33: not the tail's)
+        return max(lim.n_floor, min(lim.n_max, self._steady.propeller_for(u_end)))
 
     def _ramp_step(self, ctx: StepContext, plan: NDArray[np.float64], d: NDArray[np.float64]
                    ) -> tuple[NDArray[np.float64], NDArray[np.float64], _Rollout, float]:
         """One step along a ramp; the rudder still gets its QP (n held on the ramp)."""
         p = self.params
-        nc = p.n_c
+        nc = self._moves()
         first = np.full(nc, plan[0])
-        roll = self._rollout(ctx.own, plan[: p.n_p], d, p.n_p)
-        b = bounds(float(first[0]), float(d[0]), ctx.lim, nc)
+        if p.tail_steps > 0:
+            roll = self._qp_rollout(ctx.own, first, d)
+        else:
+            roll = self._rollout(ctx.own, plan[: p.n_p], d, p.n_p)
+        b = bounds(float(first[0]), float(d[0]), ctx.lim, nc, self._move_gaps())
         b = replace(b, lb_n=first.copy(), ub_n=first.copy())
         _, d_out, roll_out, cost = self._sqp(ctx, first, d, roll, b)
         return first, d_out, roll_out, cost
@@ -566,6 +720,14 @@ class Bompc:
         p = self.params
         k = BRANCH_LOOKAHEAD
         full = plan_full(plan, p.n_p)
+        if p.tail_steps > 0:
+            # The long horizon (D33): the rudder as the QP plans it, u_h from its references.
+            hz = self._qp_horizon()
+            t0 = k * p.t_c_s * np.arange(p.n_p)
+            d_coarse = d[np.searchsorted(hz.move_start_s, t0, side="right") - 1]
+            roll = self._rollout(ctx.own, full[k - 1::k], d_coarse, p.n_p, step_s=k * p.t_c_s)
+            u_ref = np.interp(t0 + k * p.t_c_s, hz.end_s, ctx.u_h)
+            return (roll.u[1:] + p.h_u * ctx.mem.e_pu - u_ref) / self.vessel.service_speed_mps
         # Coarse steps of k·T_c (the decision is slow; RK4 substeps keep them stable).
         roll = self._rollout(ctx.own, full[k - 1::k], d, p.n_p, step_s=k * p.t_c_s)
         u_h = ctx.u_h
@@ -598,15 +760,16 @@ class Bompc:
         p = self.params
         own, mem = ctx.own, ctx.mem
         n = np.clip(n, box.lb_n, box.ub_n)
-        if not np.array_equal(n, np.full(n.size, mem.n_cmd)):
-            roll = self._rollout(own, n, d, p.n_p)
+        # (With a tail the rollout is taken again: its moves may differ from the one given.)
+        if p.tail_steps > 0 or not np.array_equal(n, np.full(n.size, mem.n_cmd)):
+            roll = self._qp_rollout(own, n, d)
         e_u, e_psi = self._errors(ctx, roll, n)
         cost = self._cost(ctx, e_u, e_psi, n, d)
         for it in range(p.sqp_iters_max):
-            _, s_un, s_pn, s_ud, s_pd = self._sensitivities(own, n, d, p.n_p, ctx.lim)
+            _, s_un, s_pn, s_ud, s_pd = self._sensitivities(own, n, d, ctx.lim, ctx.range_ref)
             n_new, d_new, lin_cost = self._qp(ctx, e_u, e_psi, n, d, s_un, s_pn, s_ud, s_pd,
                                               box)
-            trial = self._rollout(own, n_new, d_new, p.n_p)
+            trial = self._qp_rollout(own, n_new, d_new)
             e_u_t, e_psi_t = self._errors(ctx, trial, n_new)
             cost_t = self._cost(ctx, e_u_t, e_psi_t, n_new, d_new)
             ctx.info["sqp_iters"] += 1.0
@@ -629,7 +792,9 @@ class Bompc:
         return r1_move_in_force(self.params.r1_move, mem.astern)
 
     def _sensitivities(self, own: OwnShip, n_moves: NDArray[np.float64],
-                       d_moves: NDArray[np.float64], steps: int, lim: Limits
+                       d_moves: NDArray[np.float64], lim: Limits,
+                       range_ref: tuple[NDArray[np.float64], NDArray[np.float64],
+                                        NDArray[np.float64]] | None = None
                        ) -> tuple[_Rollout, NDArray[np.float64], NDArray[np.float64],
                                   NDArray[np.float64], NDArray[np.float64]]:
         """The rollout and ∂u(k+j)/∂z, ∂Ψ(k+j)/∂z for z = n moves, δ moves: exact
@@ -639,7 +804,8 @@ class Bompc:
         (through u_ss(n)).
         """
         nc = n_moves.size
-        hz = self._horizon(steps, None, nc)
+        hz = self._qp_horizon()
+        steps = hz.steps
         one_sided = self.params.n_sensitivity == "one_sided"
         out, sens = self._predictor().roll_sens(self._start(own), own.n_rps, own.delta_rad,
                                                 n_moves, d_moves, hz, self._bias(),
@@ -651,17 +817,42 @@ class Bompc:
         s_ud = np.zeros((steps + 1, nc))
         s_un[:steps] = sens[:nc, 1:, 0].T
         s_ud[:steps] = sens[nc:, 1:, 0].T
-        s_un[steps, nc - 1] = terminal_scale(self.params) * self._steady.slope(float(n_moves[-1]))
+        km, _ = self._terminal_at()
+        s_un[steps, km] = terminal_scale(self.params) * self._steady.slope(float(n_moves[km]))
         s_pn = sens[:nc, 1:, 2].T.copy()
         s_pd = sens[nc:, 1:, 2].T.copy()
+        s_xn = s_yn = None
+        if range_ref is not None:
+            s_xn = sens[:nc, 1:, 3].T.copy()
+            s_yn = sens[:nc, 1:, 4].T.copy()
         if one_sided:
-            self._one_sided_n(own, n_moves, d_moves, roll, s_un, s_pn, lim.n_max)
+            self._one_sided_n(own, n_moves, d_moves, roll, s_un, s_pn, lim.n_max, s_xn, s_yn)
+        if range_ref is not None and s_xn is not None and s_yn is not None:
+            # ∂range/∂z = −(LOS unit)·∂p/∂z, over τ·U as the rows (D33).
+            tx, ty, _ = range_ref
+            k = self.params.n_p
+            dx, dy = tx - roll.x[k + 1:], ty - roll.y[k + 1:]
+            rng = np.maximum(np.hypot(dx, dy), 1e-6)
+            scale = 1.0 / (self.guidance.range_time_constant_s * self.vessel.service_speed_mps)
+            us = self.vessel.service_speed_mps
+            ex, ey = (-dx / rng * scale * us)[:, None], (-dy / rng * scale * us)[:, None]
+            s_un[k:steps] = ex * s_xn[k:] + ey * s_yn[k:]
+            s_ud[k:steps] = (ex * sens[nc:, k + 1:, 3].T + ey * sens[nc:, k + 1:, 4].T)
+        w = self._row_weights()
+        if w is not None:  # as the errors' rows (D33)
+            s_un[:steps] *= w[0][:, None]
+            s_ud[:steps] *= w[0][:, None]
+            s_pn *= w[1][:, None]
+            s_pd *= w[1][:, None]
         return roll, s_un, s_pn, s_ud, s_pd
 
     def _one_sided_n(self, own: OwnShip, n_moves: NDArray[np.float64],
                      d_moves: NDArray[np.float64], base: _Rollout, s_un: NDArray[np.float64],
-                     s_pn: NDArray[np.float64], top: float) -> None:
-        """∂u/∂n and ∂Ψ/∂n by one-sided differences into the regime (D29), in place."""
+                     s_pn: NDArray[np.float64], top: float,
+                     s_xn: NDArray[np.float64] | None = None,
+                     s_yn: NDArray[np.float64] | None = None) -> None:
+        """∂u/∂n and ∂Ψ/∂n (and ∂x/∂n, ∂y/∂n where asked) by one-sided differences into
+        the regime (D29), in place."""
         steps = base.u.size - 1
         eps = 1e-3 * top
         for i in range(n_moves.size):
@@ -669,9 +860,12 @@ class Bompc:
             # Into the regime: astern (n ≤ 0) downwards, ahead upwards unless at n_max.
             step = -eps if nn[i] <= 0.0 or nn[i] + eps > top else eps
             nn[i] += step
-            pert = self._rollout(own, nn, d_moves, steps)
+            pert = self._qp_rollout(own, nn, d_moves)
             s_un[:steps, i] = (pert.u[1:] - base.u[1:]) / step
             s_pn[:, i] = (pert.psi[1:] - base.psi[1:]) / step
+            if s_xn is not None and s_yn is not None:
+                s_xn[:, i] = (pert.x[1:] - base.x[1:]) / step
+                s_yn[:, i] = (pert.y[1:] - base.y[1:]) / step
 
     def _qp(self, ctx: StepContext, e_u: NDArray[np.float64], e_psi: NDArray[np.float64],
             n: NDArray[np.float64], d: NDArray[np.float64], s_un: NDArray[np.float64],
@@ -687,6 +881,12 @@ class Bompc:
         solve = self._qp_solve(ctx.info)
         us = self.vessel.service_speed_mps
         nc = n.size
+        gaps = self._move_gaps()
+        rate_n: float | NDArray[np.float64] = lim.dn_max
+        rate_d: float | NDArray[np.float64] = lim.dd_max
+        if gaps is not None:  # a move's largest change: the rate over the time since the last
+            rate_n = lim.dn_max * np.concatenate([[1.0], gaps])
+            rate_d = lim.dd_max * np.concatenate([[1.0], gaps])
         if p.coupling == "joint":
             s = np.block([[s_un / us, s_ud / us], [s_pn, s_pd]])
             e = np.concatenate([e_u, e_psi])
@@ -710,8 +910,8 @@ class Bompc:
                 h = np.concatenate([b.rate_h_n, b.rate_h_d])
             z_new = solve_travel(
                 big_p, big_c, np.concatenate([b.lb_n, b.lb_d]), np.concatenate([b.ub_n, b.ub_d]),
-                g, h, [(float(mem.n_cmd), lim.dn_max, p.r1_travel / lim.n_max),
-                       (float(mem.d_cmd), lim.dd_max, p.r2_travel / lim.d_max)], solve)
+                g, h, [(float(mem.n_cmd), rate_n, p.r1_travel / lim.n_max),
+                       (float(mem.d_cmd), rate_d, p.r2_travel / lim.d_max)], solve)
             n_new, d_new = z_new[:nc], z_new[nc:]
         else:
             # Eq. 10-11: speed QP over n with δ held (the surge sensitivity to n only).
@@ -721,7 +921,7 @@ class Bompc:
             big_c = 2.0 * p.q1 * s_n.T @ (e_u - s_n @ n) + mc
             n_new = solve_travel(
                 big_p, big_c, b.lb_n, b.ub_n, b.rate_g, b.rate_h_n,
-                [(float(mem.n_cmd), lim.dn_max, p.r1_travel / lim.n_max)], solve)
+                [(float(mem.n_cmd), rate_n, p.r1_travel / lim.n_max)], solve)
             # Eq. 17-18: heading QP over δ with n held (the heading sensitivity to δ only).
             mp, mc = move_terms(nc, float(mem.d_cmd), p.r2_move, lim.d_max)
             big_p = 2.0 * (p.q2 * s_pd.T @ s_pd + (p.r2 / lim.d_max**2) * np.eye(nc)) + mp
@@ -729,7 +929,7 @@ class Bompc:
                      - 2.0 * (p.r2 / lim.d_max**2) * mem.d_trim)
             d_new = solve_travel(
                 big_p, big_c, b.lb_d, b.ub_d, b.rate_g, b.rate_h_d,
-                [(float(mem.d_cmd), lim.dd_max, p.r2_travel / lim.d_max)], solve)
+                [(float(mem.d_cmd), rate_d, p.r2_travel / lim.d_max)], solve)
         lin_e_u = e_u + s_un @ (n_new - n) / us + s_ud @ (d_new - d) / us
         lin_e_psi = e_psi + s_pn @ (n_new - n) + s_pd @ (d_new - d)
         return n_new, d_new, self._cost(ctx, lin_e_u, lin_e_psi, n_new, d_new)
