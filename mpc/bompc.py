@@ -9,6 +9,8 @@ while that improves the true cost. ``coupling="joint"`` optimises n and δ toget
 over the joint rollout instead (beyond the paper; docs/decisions.md). Also beyond the paper:
 where the vessel has astern, the propeller's two regimes (AHEAD, ASTERN) are chosen by a
 longer look-ahead over braking plans (D20), and the moves pay an L1 travel term (D22).
+An option (``tail_steps`` > 0, off by default) lengthens the horizon past N_P with a tail
+of longer steps whose moves are blocked, tracking the range itself there (D33).
 
 The concerns live apart: the prediction (mpc.prediction: compiled rollouts, exact
 sensitivities), the cost (mpc.bompc_cost), the regime choice's plans (mpc.bompc_regime) and
@@ -766,7 +768,8 @@ class Bompc:
         e_u, e_psi = self._errors(ctx, roll, n)
         cost = self._cost(ctx, e_u, e_psi, n, d)
         for it in range(p.sqp_iters_max):
-            _, s_un, s_pn, s_ud, s_pd = self._sensitivities(own, n, d, ctx.lim, ctx.range_ref)
+            _, s_un, s_pn, s_ud, s_pd = self._sensitivities(own, n, d, ctx.u_h.size, ctx.lim,
+                                                            ctx.range_ref)
             n_new, d_new, lin_cost = self._qp(ctx, e_u, e_psi, n, d, s_un, s_pn, s_ud, s_pd,
                                               box)
             trial = self._qp_rollout(own, n_new, d_new)
@@ -792,7 +795,7 @@ class Bompc:
         return r1_move_in_force(self.params.r1_move, mem.astern)
 
     def _sensitivities(self, own: OwnShip, n_moves: NDArray[np.float64],
-                       d_moves: NDArray[np.float64], lim: Limits,
+                       d_moves: NDArray[np.float64], steps: int, lim: Limits,
                        range_ref: tuple[NDArray[np.float64], NDArray[np.float64],
                                         NDArray[np.float64]] | None = None
                        ) -> tuple[_Rollout, NDArray[np.float64], NDArray[np.float64],
@@ -801,11 +804,14 @@ class Bompc:
         (complex-step, mpc.prediction), all from one compiled call.
 
         The surge rows end with the terminal row, which depends on the last move of n alone
-        (through u_ss(n)).
+        (through u_ss(n)); with a tail (D33) on the head's last move, and with ``range_ref``
+        the tail's rows are ∂(range / (τ·U))/∂z, from the positions' sensitivities.
         """
         nc = n_moves.size
         hz = self._qp_horizon()
-        steps = hz.steps
+        if steps != hz.steps:
+            raise ValueError(f"sensitivities over {steps} steps asked of a {hz.steps}-step QP "
+                             "horizon")
         one_sided = self.params.n_sensitivity == "one_sided"
         out, sens = self._predictor().roll_sens(self._start(own), own.n_rps, own.delta_rad,
                                                 n_moves, d_moves, hz, self._bias(),
