@@ -41,16 +41,20 @@ def replay_states(scenario: str = "paper-square", seed: int | None = None
 
 
 def bench(scenario: str = "paper-square", solver: str | None = None, repeats: int = 5,
-          coupling: str = "decoupled") -> dict[str, float]:
-    """Median over repeats of the per-step medians/p99, and the QP time per step."""
+          coupling: str = "decoupled", overrides: dict[str, Any] | None = None
+          ) -> dict[str, Any]:
+    """Median over repeats of the per-step medians/p99, and the QP time per step.
+
+    ``overrides`` are BompcParams fields for the replaying controller (the run that makes
+    the states uses the scenario's own settings)."""
     from mpc.bompc import Bompc, BompcParams
     from mpc.vessel import load_vessel
     from sitl.scenario import resolve_vessel_path
 
     sc, states = replay_states(scenario)
     vessel = load_vessel(resolve_vessel_path(sc.source, sc.vessel.controller))
-    params = BompcParams(coupling=coupling) if solver is None else BompcParams(
-        solver=solver, coupling=coupling)
+    params = BompcParams(coupling=coupling, **(overrides or {})) if solver is None else (
+        BompcParams(solver=solver, coupling=coupling, **(overrides or {})))
     medians, p99s, qps = [], [], []
     for _ in range(repeats):
         ctrl = Bompc(vessel, sc.zone, params, sc.guidance)
@@ -65,6 +69,7 @@ def bench(scenario: str = "paper-square", solver: str | None = None, repeats: in
         p99s.append(float(np.percentile(step_ms, 99)))
         qps.append(float(np.nanmedian(qp_ms)))
     return {"scenario": scenario, "solver": params.solver, "coupling": coupling,
+            "overrides": dict(overrides or {}),
             "steps": len(states), "repeats": repeats,
             "step_ms_median": round(float(np.median(medians)), 3),
             "step_ms_p99": round(float(np.median(p99s)), 3),
@@ -78,6 +83,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default="paper-square")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--coupling", choices=("decoupled", "joint"), default="decoupled")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="a BompcParams field for the timed controller, e.g. "
+                             "tail_steps=2 (repeatable)")
+
+
+def _overrides(items: list[str]) -> dict[str, Any]:
+    """FIELD=VALUE pairs as BompcParams keyword arguments, typed as the field's default."""
+    import dataclasses
+
+    from mpc.bompc import BompcParams
+
+    defaults = {f.name: getattr(BompcParams(), f.name) for f in dataclasses.fields(BompcParams)}
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or key not in defaults:
+            raise ValueError(f"--set {item!r}: expected FIELD=VALUE with a BompcParams field")
+        kind = type(defaults[key])
+        out[key] = (raw.lower() in ("1", "true", "yes")) if kind is bool else kind(raw)
+    return out
 
 
 def main(args: argparse.Namespace) -> int:
@@ -92,7 +117,12 @@ def main(args: argparse.Namespace) -> int:
     if args.repeats < 1:
         print("autopilot bench: --repeats must be ≥ 1", file=sys.stderr)
         return 2
-    out = bench(args.scenario, args.solver, args.repeats, args.coupling)
+    try:
+        overrides = _overrides(args.set)
+    except ValueError as exc:
+        print(f"autopilot bench: {exc}", file=sys.stderr)
+        return 2
+    out = bench(args.scenario, args.solver, args.repeats, args.coupling, overrides)
     if args.json:
         print(json.dumps(out))
     else:
