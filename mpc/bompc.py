@@ -109,9 +109,9 @@ class BompcParams:
     """What the tail's rows track (D33): "range", (range − d_b) / τ at each tail step's end
     (the quantity the range law is after, so it need not be re-derived along the rollout);
     or "speed", u_h from the guidance along the nominal rollout, as the head does."""
-    tail_weight: float = 0.1
+    tail_weight: float = 1.0
     """Weight of a tail step's row (range or speed) per T_c of its length (1: the same time
-    integral as the head's speed rows)."""
+    integral as the head's speed rows; with tail_steps 6 the best of D33's campaign)."""
     tail_heading_weight: float = 0.0
     """Weight of a tail step's heading error per T_c of its length (0: the heading objective
     is the head's, and the tail's rudder moves only pay r2 and their moves)."""
