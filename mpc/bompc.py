@@ -46,6 +46,7 @@ from mpc.bompc_regime import (
     BRANCH_LOOKAHEAD,
     REGIME_CHECK_EVERY,
     brakings,
+    lookahead_steps,
     plan_full,
     r1_move_in_force,
     ramp_plan,
@@ -693,7 +694,17 @@ class Bompc:
             lb_n[1:] = np.maximum(lb_n[1:], min(lim.n_floor, lim.n_max))
             box = replace(box, lb_n=lb_n)
         best = self._sqp(ctx, n, d, roll, box)
-        return best, best[0]
+        return best, self._plan_of_moves(best[0])
+
+    def _plan_of_moves(self, moves: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The QP's n moves as a propeller plan per T_c over the regime look-ahead (D20);
+        without a tail the moves are that already (move i holds from step i)."""
+        p = self.params
+        if p.tail_steps == 0:
+            return moves
+        t = p.t_c_s * np.arange(lookahead_steps(p.n_p))
+        starts = self._qp_horizon().move_start_s
+        return moves[np.searchsorted(starts, t + 1e-9 * p.t_c_s, side="right") - 1]
 
     def _trim(self, ctx: StepContext) -> float:
         """The ahead rev/s that holds u_h at the horizon's end (at least the floor)."""

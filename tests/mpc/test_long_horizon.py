@@ -170,3 +170,15 @@ def test_tail_settings_are_checked() -> None:
         BompcParams(tail_steps=2, tail_moves=3)
     with pytest.raises(ValueError, match="tail_objective"):
         BompcParams(tail_steps=2, tail_objective="position")
+
+
+def test_regime_look_ahead_reads_blocked_moves_in_time() -> None:
+    """The regime look-ahead (D20) gets the QP's blocked moves as n per T_c: the head's
+    move for N_P steps, then the tail's over the rest of its 3 × N_P steps; without a tail
+    the moves are passed as they are."""
+    ctrl = Bompc(VESSEL, ZONE, LONG)
+    plan = ctrl._plan_of_moves(np.array([1.5, 1.2, 0.9]))
+    assert plan.size == 30
+    assert plan[:10].tolist() == [1.5] * 10 and plan[10:].tolist() == [1.2] * 20
+    plain = Bompc(VESSEL, ZONE)
+    assert plain._plan_of_moves(np.array([1.5])).tolist() == [1.5]
