@@ -70,7 +70,8 @@ def test_tail_rollout_is_as_accurate_as_the_head(n_moves: list[float], d_moves: 
     substeps of 5.1 s) is as far off as a rollout of 1 s substeps throughout, the head's
     discretisation (the actuators' zero-order hold, not RK4, dominates both), for the
     tail's gentle moves. One substep per 15 s tail step is visibly worse on the first case
-    (0.9° of heading): the check can fail. (Hard-over rudder reversals in the tail cost more: docs/decisions.md D33.)"""
+    (0.9° of heading): the check can fail. (Hard rudder reversals in the tail cost more:
+    docs/decisions.md D33.)"""
     ctrl = Bompc(VESSEL, ZONE, LONG)
     hz = ctrl._qp_horizon()
     assert np.all(hz.substeps[10:] == 3)
