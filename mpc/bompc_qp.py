@@ -112,7 +112,10 @@ def bounds(n_prev: float, d_prev: float, lim: Limits, nc: int,
         diff[np.arange(nc - 1), np.arange(1, nc)] = 1.0
         diff[np.arange(nc - 1), np.arange(nc - 1)] = -1.0
         rate_g = np.vstack([diff, -diff])
-    g_t = np.ones(nc - 1) if gaps is None else np.asarray(gaps, dtype=float)
+    if gaps is None:  # every move one T_c after the last (np.tile costs ~10 µs a call)
+        return Bounds(lb_n, ub_n, lb_d, ub_d, rate_g,
+                      np.full(2 * (nc - 1), lim.dn_max), np.full(2 * (nc - 1), lim.dd_max))
+    g_t = np.asarray(gaps, dtype=float)
     return Bounds(lb_n, ub_n, lb_d, ub_d, rate_g,
                   np.tile(lim.dn_max * g_t, 2), np.tile(lim.dd_max * g_t, 2))
 
