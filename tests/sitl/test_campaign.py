@@ -333,17 +333,12 @@ def test_scenario_paths_in_a_spec_may_be_relative_to_its_folder(tmp_path: Path) 
     assert {c["scenario"] for c in expand(spec)} == {"paper-sine"}
 
 
-CTRL_C_CELLS = 60
-"""Enough cells that the campaign is still running when the first one's row lands (a 40 s
-PID cell takes ~0.1 s: ten of them were over before a loaded box delivered the SIGINT)."""
-
-
 def test_ctrl_c_keeps_the_finished_cells_and_exits_130(tmp_path: Path) -> None:
-    spec_path = _spec(tmp_path, f"""
+    spec_path = _spec(tmp_path, """
 scenarios = ["standard/turn-reversals"]
-seeds = {{ first = 1, count = {CTRL_C_CELLS} }}
+seeds = { first = 1, count = 10 }
 controllers = ["pid"]
-duration_s = 60.0
+duration_s = 40.0
 """)
     res = tmp_path / "res"
     cmd = [sys.executable, "-m", "sitl.cli", "campaign", str(spec_path), "--out", str(res),
@@ -362,7 +357,7 @@ duration_s = 60.0
     assert proc.returncode == 130, err
     assert "interrupted; the finished cells are kept" in err
     kept = len(list((res / "parts").glob("*.parquet")))
-    assert 1 <= kept < CTRL_C_CELLS
+    assert 1 <= kept < 10
 
 
 def test_the_daemon_engine_runs_autopilot_sim_per_cell(tmp_path: Path) -> None:
