@@ -343,8 +343,12 @@ duration_s = 40.0
     res = tmp_path / "res"
     cmd = [sys.executable, "-m", "sitl.cli", "campaign", str(spec_path), "--out", str(res),
            "--workers", "1"]
+    # Ctrl-C at a terminal: SIGINT at its default action in the child, whatever this process
+    # inherited (a job started in the background of a non-interactive shell, as `make test &`,
+    # has SIGINT ignored, and an ignored signal stays ignored across exec).
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and not list((res / "parts").glob("*.parquet")):
