@@ -68,6 +68,23 @@ from mpc.types import OwnShip, Setpoint, StepStatus, TargetTrack
 from mpc.vessel import Vessel
 
 
+def chord_courses(pred: TargetPrediction, target: TargetTrack, n_steps: int, dt_s: float
+                  ) -> TargetPrediction:
+    """``pred`` with the course at step j ≥ 1 that of the chord from the forecast's start to
+    its position at j (D35); ``pred`` itself without a forecast at ``dt_s`` that long."""
+    fc = target.forecast
+    if (fc is None or abs(fc.dt_s - dt_s) > 1e-9 * dt_s or len(fc.x_m) < n_steps + 1
+            or abs(fc.t0_s - target.t_s) > 1e-6):
+        return pred
+    dx = np.asarray(fc.x_m[1:n_steps + 1], dtype=float) - float(fc.x_m[0])
+    dy = np.asarray(fc.y_m[1:n_steps + 1], dtype=float) - float(fc.y_m[0])
+    if not (np.all(np.isfinite(dx)) and np.all(np.isfinite(dy))):
+        return pred
+    course = pred.course_rad.copy()
+    course[1:] = np.arctan2(dy, dx)
+    return TargetPrediction(pred.x_m, pred.y_m, course, pred.speed_mps)
+
+
 @dataclass(frozen=True, slots=True)
 class BompcParams:
     """Tunables of BOMPC. Weights act on normalised errors (docs/decisions.md D9)."""
@@ -157,6 +174,10 @@ class BompcParams:
     along the ship, the model's and the surge disturbance's steady shift b·τ_u(n) read as
     one. Off: at the speed over the ground, which in a following current asks for thrust
     where the propeller should idle."""
+    course_from_forecast: bool = False
+    """The target's course at horizon step j from the tracker's forecast (D35): that of the
+    chord from now to the forecast position at j, where the track carries a forecast at T_c;
+    positions and speeds stay Eq. 4's. Off: Eq. 4's constant turn rate."""
     n_sensitivity: str = "one_sided"
     """How the QP reads the rollout's sensitivity to n (D29): "one_sided", a finite difference
     taken into the regime (astern downwards, ahead upwards unless at n_max), which at the
@@ -333,6 +354,8 @@ class Bompc:
                                        p.target_hold_hull_times * self._hull_time_s())
         else:
             tgt = predict_target(target, p.n_p, p.t_c_s)
+            if p.course_from_forecast:
+                tgt = chord_courses(tgt, target, p.n_p, p.t_c_s)
         roll: _Rollout | None = None
         inputs = (own.x_m, own.y_m, own.psi_rad, own.u_mps, own.v_mps, own.r_rad_s, own.n_rps,
                   own.delta_rad, target.x_m, target.y_m, target.course_rad, target.speed_mps,
