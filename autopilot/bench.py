@@ -53,8 +53,10 @@ def bench(scenario: str = "paper-square", solver: str | None = None, repeats: in
 
     sc, states = replay_states(scenario)
     vessel = load_vessel(resolve_vessel_path(sc.source, sc.vessel.controller))
-    params = BompcParams(coupling=coupling, **(overrides or {})) if solver is None else (
-        BompcParams(solver=solver, coupling=coupling, **(overrides or {})))
+    chosen: dict[str, Any] = {"coupling": coupling, **(overrides or {})}
+    if solver is not None:
+        chosen["solver"] = solver
+    params = BompcParams(**chosen)
     medians, p99s, qps = [], [], []
     for _ in range(repeats):
         ctrl = Bompc(vessel, sc.zone, params, sc.guidance)

@@ -488,10 +488,14 @@ class Bompc:
             return 0.0
         u_w = own.u_mps - mem.surge_bias_mps2 * self._steady.tau(mem.n_cmd)
         if math.isfinite(own.psi_rad):
-            cn, ce = mem.current_ne_mps
-            env_n, env_e = self.env.current_ne_mps()
-            u_w -= (cn + env_n) * math.cos(own.psi_rad) + (ce + env_e) * math.sin(own.psi_rad)
+            u_w -= self._current_along(mem, own.psi_rad)
         return u_w if math.isfinite(u_w) else own.u_mps
+
+    def _current_along(self, mem: _Memory, psi_rad: float) -> float:
+        """The current along a heading (m/s): the model environment's plus the observer's."""
+        cn, ce = mem.current_ne_mps
+        env_n, env_e = self.env.current_ne_mps()
+        return (cn + env_n) * math.cos(psi_rad) + (ce + env_e) * math.sin(psi_rad)
 
     def _qp_rollout(self, own: OwnShip, n_moves: NDArray[np.float64],
                     d_moves: NDArray[np.float64]) -> _Rollout:
@@ -636,10 +640,7 @@ class Bompc:
         n_last = float(n_moves[km])
         u_ss = self._steady.speed(n_last) + mem.surge_bias_mps2 * self._steady.tau(n_last)
         # ...through the water: over the ground add the current along the final heading (D25).
-        cn, ce = mem.current_ne_mps
-        env_n, env_e = self.env.current_ne_mps()
-        psi_n = float(roll.psi[kj + 1])
-        u_ss += (cn + env_n) * math.cos(psi_n) + (ce + env_e) * math.sin(psi_n)
+        u_ss += self._current_along(mem, float(roll.psi[kj + 1]))
         e_u[-1] = terminal_scale(p) * (u_ss - float(u_h[kj])) / us
         psi_c = roll.psi[1:] + p.h_psi * mem.e_ppsi  # Eq. 15 with e_pΨ(k-1)
         e_psi = wrap_pi_array(psi_c - psi_h)  # Eq. 16, wrapped to (-π, π]

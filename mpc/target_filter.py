@@ -264,7 +264,6 @@ def predict_target(track: TargetTrack, n_steps: int, dt_s: float) -> TargetPredi
     return TargetPrediction(x, y, c, v)
 
 
-
 def predict_target_steps(track: TargetTrack, step_s: NDArray[np.float64], max_dt_s: float,
                          hold_after_s: float = math.inf) -> TargetPrediction:
     """Eq. 4 over steps of the given lengths (s), each integrated in equal parts of at most

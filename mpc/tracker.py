@@ -875,6 +875,8 @@ class TargetFeed:
         self._held_course = 0.0
         self._speeds: deque[tuple[float, float]] = deque()
         """(t, speed) of the IMM's track at its last fixes (`IMM_SPEED_RATE_WINDOW_S`)."""
+        self._speed_rate = 0.0
+        """The IMM track's speed rate, worked out at each fix (`_imm_speed_rate`)."""
 
     def measurement(self, report: object, own_xy: tuple[float, float] | None,
                     to_ned: object = None) -> Measurement | None:
@@ -952,6 +954,7 @@ class TargetFeed:
                 self._speeds.append((t, est.speed_mps))
             while self._speeds and self._speeds[0][0] < t - IMM_SPEED_RATE_WINDOW_S:
                 self._speeds.popleft()
+            self._speed_rate = self._imm_speed_rate()
         return taken
 
     def _imm_speed_rate(self) -> float:
@@ -990,7 +993,7 @@ class TargetFeed:
             return TargetTrack(t_s, px, py, self._held_course, speed, 0.0, 0.0,
                                covariance=cov, forecast=fc, coasting=est.coasting)
         self._held_course = math.atan2(ve, vn)
-        return TargetTrack(t_s, px, py, self._held_course, speed, self._imm_speed_rate(), turn,
+        return TargetTrack(t_s, px, py, self._held_course, speed, self._speed_rate, turn,
                            covariance=cov, forecast=fc, coasting=est.coasting)
 
 
