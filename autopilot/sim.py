@@ -256,6 +256,10 @@ def _set_parameters(daemon: Daemon, sc: Any, overrides: dict[str, Any],
         ok, why = daemon.params.set(name, getattr(g, field_name))
         if not ok:
             raise ValueError(f"scenario guidance: {why}")
+    if sc.target_source.target_timeout_s is not None:  # the operator's, for this source
+        ok, why = daemon.params.set("FS_TGT_TMO", sc.target_source.target_timeout_s)
+        if not ok:
+            raise ValueError(f"scenario [sensors.target] target_timeout_s: {why}")
     for key, value in overrides.items():
         name = _PARAM_OF_OVERRIDE.get(key)
         if name is not None:

@@ -110,6 +110,8 @@ def test_minimal_file_takes_defaults(tmp_path: Path) -> None:
         (("kind = \"straight\"", "kind = \"wiggle\""), "[target.legs[0]] kind"),
         (("controller = \"kvlcc2_l7\"", "controller = \"no_such_ship\""), "[vessel] controller"),
         (("[start]", "seed = -1\n[start]"), "seed"),
+        (("[start]", "[sensors.target]\ntarget_timeout_s = 0.1\n[start]"),
+         "[sensors.target] target_timeout_s"),
     ],
 )
 def test_bad_values_name_file_and_key(tmp_path: Path, edit: tuple[str, str], key: str) -> None:

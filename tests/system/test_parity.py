@@ -74,3 +74,25 @@ def test_a_slow_radar_without_faults_raises_no_failsafe_and_keeps_its_link(
     assert "Target" not in failsafes
     assert out["world"].connections["target"] == 1
     assert out["follow_t_s"] is not None
+
+
+def test_a_scenario_sets_the_target_timeout_the_operator_allows_in_both_engines(
+        tmp_path: Path) -> None:
+    """standard/radar-sparse allows its radar's track 30 s of coasting ([sensors.target]
+    target_timeout_s): the IMM coasts through its first 20 s dropout (25 s between fixes)
+    with no Target failsafe in either engine; with the default timeout (three 5 s periods)
+    both hold the ship."""
+    base = load_scenario("standard/radar-sparse")
+    assert base.target_source.target_timeout_s == 30.0
+    imm = dataclasses.replace(base, target_source=dataclasses.replace(
+        base.target_source, tracker="imm"))
+    out, failsafes = _sim(imm, tmp_path / "allowed", 200.0)
+    assert out["daemon"].params.get("FS_TGT_TMO") == 30.0
+    assert "Target" not in failsafes
+    assert run_scenario(imm, "pid", duration_s=200.0).notes == []
+    strict = dataclasses.replace(imm, target_source=dataclasses.replace(
+        imm.target_source, target_timeout_s=None))
+    _, failsafes = _sim(strict, tmp_path / "default", 200.0)
+    assert "Target" in failsafes
+    assert any("target track lost" in n for n in run_scenario(strict, "pid",
+                                                                 duration_s=200.0).notes)
