@@ -184,9 +184,14 @@ class _TargetLink:
     def track(self, t: float) -> TargetTrack | None:
         """The track at t, None before it exists or once older than the Target timeout."""
         tr = self.feed.track(t)
-        if tr is None or t - self.feed.tracker.last_update_s > self.timeout_s:
+        if tr is None or self.expired(t):
             return None
         return tr
+
+    def expired(self, t: float) -> bool:
+        """True once the last fix taken is older than the Target timeout (the failsafe's
+        test in the daemon: a tracker that has a fix but no track yet is not lost)."""
+        return t - self.feed.tracker.last_update_s > self.timeout_s
 
 
 def _mavlink_decoder() -> Any:
@@ -279,10 +284,12 @@ class _Loop:
         own = self.own_ship(k, t)
         track = self.target.track(t)
         if track is None:
-            if self.engaged and not self.lost:
+            if self.engaged and not self.lost and self.target.expired(t):
                 self.lost = True
                 self.notes.append(f"target track lost at {t:g} s: HOLD (the Target failsafe)")
-            if self.lost:
+            if self.engaged:
+                # Lost: HOLD. Not lost, but no track this step (a restarted filter without
+                # a velocity yet): FOLLOW commands a stop, as the daemon's FollowMode does.
                 self.cmd = (0.0, 0.0)
             return
         if self.lost:

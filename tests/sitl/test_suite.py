@@ -58,10 +58,9 @@ def test_the_sparse_radar_drops_its_fixes_in_the_turns() -> None:
     quiet = dataclasses.replace(sc, faults=())
     a = run_scenario(sc, "pid", duration_s=160.0)
     b = run_scenario(quiet, "pid", duration_s=160.0)
-    # Every fault acted on; the only note is the Target failsafe's HOLD: the Singer filter
-    # restarts on the first fixes after the dropout and reports no track until it has a
-    # velocity again (the file's 30 s timeout lets the IMM coast through, tests/system).
-    assert all("target track lost" in n for n in a.notes)
+    # Every fault acted on, and no HOLD: the file lets the track coast 30 s before the
+    # Target failsafe (the dropout leaves 25 s between fixes; tests/system/test_parity.py).
+    assert a.notes == []
     # The 20 s dropout starts at 132 s: the estimate is coasted, so the runs part there.
     k = round(131.0 / sc.dt_s)
     assert np.array_equal(a.series["est_x_m"][:k], b.series["est_x_m"][:k], equal_nan=True)

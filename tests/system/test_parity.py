@@ -21,7 +21,7 @@ import pytest
 from autopilot.sim import simulate
 from autopilot.vtime import VirtualTimeEventLoop
 from sitl.evaluate import run_scenario
-from sitl.scenario import Scenario, builtin_scenarios, load_scenario
+from sitl.scenario import Scenario, builtin_scenarios, load_scenario, suite_scenarios
 
 DURATION_S = 200.0
 PARITY_TOLERANCE = {
@@ -53,9 +53,22 @@ def _close(key: str, a: Any, b: Any) -> bool:
     return abs(a - b) <= absolute + relative * max(abs(a), abs(b))
 
 
-@pytest.mark.parametrize("name", builtin_scenarios())
+MARGINAL = {
+    "standard/sine-2m-12s": "BOMPC is marginal on the 2 m model's 12 s sine (inside d2 on every "
+    "seed in both engines, rudder travel ~10x the PID's). The engines' own-ship navigation "
+    "differs (the daemon's heading from two RTK antennas 1.6 m apart, ~1 deg a fix, against "
+    "the evaluator's 0.5 deg noise), and the in-zone fraction of a range that hovers at d2 "
+    "parts (0.08 against 0.53 over 200 s; range RMS 3.0 against 2.3 m)",
+}
+"""Scenarios where the two engines are known to part, and why (strict: a fix shows)."""
+
+
+@pytest.mark.parametrize("name", [
+    pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=MARGINAL[n])) if n in MARGINAL
+    else n for n in (*builtin_scenarios(), *suite_scenarios("standard"))])
 def test_sitl_run_and_autopilot_sim_agree(name: str, tmp_path: Path) -> None:
-    """On every built-in scenario the two give the same metrics within the tolerance."""
+    """On every built-in scenario and the standard suite the two give the same metrics
+    within the tolerance."""
     sc = load_scenario(name)
     out, _ = _sim(sc, tmp_path, DURATION_S)
     sim_m = out["result"].metrics
@@ -96,3 +109,19 @@ def test_a_scenario_sets_the_target_timeout_the_operator_allows_in_both_engines(
     assert "Target" in failsafes
     assert any("target track lost" in n for n in run_scenario(strict, "pid",
                                                                  duration_s=200.0).notes)
+
+
+def test_a_track_made_again_within_the_timeout_holds_neither_engine(tmp_path: Path) -> None:
+    """standard/radar-sparse with the default Singer filter: after the first dropout the
+    filter restarts and has no track until a fix gives it a velocity again, but its last fix
+    is younger than the Target timeout, so neither the daemon nor the evaluator holds the
+    ship (the evaluator once held it for good at 160 s: range RMS 336 m against 33 m)."""
+    sc = load_scenario("standard/radar-sparse")
+    assert sc.target_source.tracker == "singer"
+    out, failsafes = _sim(sc, tmp_path, None)
+    run = run_scenario(sc, "bompc")
+    assert "Target" not in failsafes
+    assert run.notes == []
+    sim_m = out["result"].metrics
+    for key in PARITY_TOLERANCE:
+        assert _close(key, sim_m[key], run.metrics[key]), (key, sim_m[key], run.metrics[key])
