@@ -333,7 +333,7 @@ def apply_overrides(doc: Mapping[str, Any], overrides: Mapping[str, Any]) -> dic
     return out
 
 
-def _applies(path: str, controller: str) -> bool:
+def reaches(path: str, controller: str) -> bool:
     """An override under ``controller.X`` reaches only controller X's cells."""
     parts = path.split(".")
     return not (parts[0] == "controller" and len(parts) > 1 and parts[1] != controller)
@@ -352,7 +352,7 @@ def expand(spec: CampaignSpec) -> list[dict[str, Any]]:
                                 f"{str(exc).splitlines()[0]}") from None
         scenario_hash = canonical_hash(doc)
         for params, controller, seed in itertools.product(sets, spec.controllers, spec.seeds):
-            own = {k: v for k, v in sorted(params.items()) if _applies(k, controller)}
+            own = {k: v for k, v in sorted(params.items()) if reaches(k, controller)}
             params_hash = canonical_hash(own)
             key = {"scenario_hash": scenario_hash, "params_hash": params_hash,
                    "controller": controller, "seed": seed, "engine": spec.engine,

@@ -1,6 +1,7 @@
 """``sitl campaign report``: BOMPC/PID ratios per scenario, Pareto plots, bound checks.
 
-Pairs: a BOMPC row and the PID row of the same scenario (hash), seed, engine and duration.
+Pairs: a BOMPC row and the PID row of the same scenario (hash), seed, engine and duration,
+run under the same overrides of those that reach the PID (all but ``controller.bompc.*``).
 For each scenario and BOMPC parameter set the ratios BOMPC/PID of range RMS, rudder travel,
 propeller travel and propeller energy are taken seed by seed and summarised by their mean,
 standard deviation, minimum and maximum over the seeds.
@@ -24,6 +25,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from sitl.campaign import reaches
 
 RATIO_KEYS = ("range_rms_m", "rudder_travel_deg", "prop_travel_rps", "prop_energy_kj")
 RUDDER_BOUND = 0.60
@@ -59,12 +62,21 @@ def _num(row: Mapping[str, Any], key: str) -> float | None:
     return float(v) if isinstance(v, int | float) and math.isfinite(v) else None
 
 
+def _reaching_pid(params: str) -> str:
+    """The part of a row's overrides (JSON) that reaches the PID's cells too, as the PID's
+    rows store theirs: a BOMPC row pairs with the PID run under the same scenario overrides
+    (an environment or a tracker), not with whichever PID row of the scenario came last."""
+    own = json.loads(params) if params else {}
+    return json.dumps({k: v for k, v in own.items() if reaches(k, "pid")}, sort_keys=True)
+
+
 def analyse(rows: Sequence[Mapping[str, Any]]) -> list[Cell]:
     """Pair the rows and check the bounds (see the module docstring)."""
     pid: dict[tuple[Any, ...], dict[str, Any]] = {}
     for r in rows:
         if r["controller"] == "pid":
-            pid[(r["scenario_hash"], r["seed"], r["engine"], r["duration_s"])] = dict(r)
+            pid[(r["scenario_hash"], _reaching_pid(r["params"]), r["seed"], r["engine"],
+                 r["duration_s"])] = dict(r)
     cells: dict[tuple[Any, ...], Cell] = {}
     for r in rows:
         if r["controller"] != "bompc":
@@ -72,7 +84,8 @@ def analyse(rows: Sequence[Mapping[str, Any]]) -> list[Cell]:
         key = (r["scenario_hash"], r["params"], r["engine"], r["duration_s"])
         cell = cells.setdefault(key, Cell(r["scenario"], r["scenario_hash"], r["params"],
                                           r["engine"]))
-        p = pid.get((r["scenario_hash"], r["seed"], r["engine"], r["duration_s"]))
+        p = pid.get((r["scenario_hash"], _reaching_pid(r["params"]), r["seed"], r["engine"],
+                     r["duration_s"]))
         cell.bompc.append(dict(r))
         if p is not None:
             cell.pid.append(p)

@@ -65,6 +65,26 @@ def test_inside_d2_is_not_flagged_where_the_pid_is_inside_too() -> None:
     assert analyse(rows)[0].flags == []
 
 
+def test_a_bompc_row_pairs_with_the_pid_run_under_the_same_scenario_overrides() -> None:
+    # A tracker override reaches both controllers; a controller.bompc one only BOMPC. Each
+    # BOMPC row must be set against the PID run with its tracker, whatever the rows' order.
+    singer, imm = '{"sensors.target.tracker": "singer"}', '{"sensors.target.tracker": "imm"}'
+    rows = [_row("pid", 1, rms=10.0, rudder=100.0, prop=20.0, energy=1000.0, params=singer),
+            _row("pid", 1, rms=20.0, rudder=200.0, prop=40.0, energy=2000.0, params=imm)]
+    for chord in ("false", "true"):
+        for tracker in ("singer", "imm"):
+            params = json.dumps({"controller.bompc.course_from_forecast": chord == "true",
+                                 "sensors.target.tracker": tracker}, sort_keys=True)
+            rows.append(_row("bompc", 1, rms=5.0, rudder=50.0, prop=10.0, energy=500.0,
+                             params=params))
+    cells = analyse(rows)
+    assert len(cells) == 4
+    for cell in cells:
+        want = 0.5 if '"singer"' in cell.params else 0.25
+        assert cell.ratios["range_rms_m"] == pytest.approx([want]), cell.params
+        assert cell.ratios["prop_energy_kj"] == pytest.approx([want]), cell.params
+
+
 def test_pareto_front_keeps_the_points_nothing_beats_on_both_axes() -> None:
     pts = [(1.0, 5.0), (2.0, 2.0), (3.0, 3.0), (5.0, 1.0), (2.0, 2.0)]
     assert pareto_front(pts) == [0, 1, 3, 4]
