@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import statistics
 from collections import defaultdict
 from collections.abc import Mapping, Sequence
@@ -70,8 +71,22 @@ def _reaching_pid(params: str) -> str:
     return json.dumps({k: v for k, v in own.items() if reaches(k, "pid")}, sort_keys=True)
 
 
+def scenario_labels(rows: Sequence[Mapping[str, Any]]) -> dict[str, str]:
+    """Each scenario's label by its hash: its name, or, where two different scenario files
+    share a name (a built-in and a suite's copy that differs), the reference it was given by
+    (``standard/radar-sparse`` against ``radar-sparse``), so their rows and plots stay apart."""
+    hashes_of: dict[str, set[str]] = defaultdict(set)
+    ref_of: dict[str, str] = {}
+    for r in rows:
+        hashes_of[r["scenario"]].add(r["scenario_hash"])
+        ref_of.setdefault(r["scenario_hash"], str(r["scenario_ref"]))
+    return {h: (name if len(hs) == 1 else ref_of[h])
+            for name, hs in hashes_of.items() for h in hs}
+
+
 def analyse(rows: Sequence[Mapping[str, Any]]) -> list[Cell]:
     """Pair the rows and check the bounds (see the module docstring)."""
+    label = scenario_labels(rows)
     pid: dict[tuple[Any, ...], dict[str, Any]] = {}
     for r in rows:
         if r["controller"] == "pid":
@@ -82,7 +97,8 @@ def analyse(rows: Sequence[Mapping[str, Any]]) -> list[Cell]:
         if r["controller"] != "bompc":
             continue
         key = (r["scenario_hash"], r["params"], r["engine"], r["duration_s"])
-        cell = cells.setdefault(key, Cell(r["scenario"], r["scenario_hash"], r["params"],
+        cell = cells.setdefault(key, Cell(label[r["scenario_hash"]], r["scenario_hash"],
+                                          r["params"],
                                           r["engine"]))
         p = pid.get((r["scenario_hash"], _reaching_pid(r["params"]), r["seed"], r["engine"],
                      r["duration_s"]))
@@ -248,11 +264,13 @@ def write_report(results: str | Path, out_dir: str | Path | None = None) -> tupl
     out.mkdir(parents=True, exist_ok=True)
     cells = analyse(rows)
     text = markdown(cells, str(results))
+    label = scenario_labels(rows)
     by_scenario: dict[str, list[Mapping[str, Any]]] = defaultdict(list)
     for r in rows:
-        by_scenario[r["scenario"]].append(r)
+        by_scenario[label[r["scenario_hash"]]].append(r)
     for scenario, rs in sorted(by_scenario.items()):
-        plot_pareto(scenario, rs, out / f"pareto_{scenario}.png")
+        stem = re.sub(r"[^A-Za-z0-9._-]+", "_", scenario).strip("_")
+        plot_pareto(scenario, rs, out / f"pareto_{stem}.png")
     md = out / "report.md"
     md.write_text(text)
     return md, text

@@ -9,7 +9,7 @@ import pytest
 
 pytest.importorskip("pyarrow")
 
-from sitl.campaign import ROW_KEYS, write_part
+from sitl.campaign import ROW_KEYS, read_rows, write_part
 from sitl.campaign_report import analyse, pareto_front
 from sitl.cli import main
 
@@ -113,3 +113,28 @@ def test_the_report_command_writes_markdown_and_a_pareto_plot_per_scenario(
         assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
     assert main(["campaign", "report", str(tmp_path / "nothing")]) == 2
     assert "no such file or folder" in capsys.readouterr().err
+
+
+def test_two_scenario_files_of_one_name_keep_their_own_rows_and_plots(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # The built-in radar-sparse and standard/radar-sparse are different files of one name:
+    # each is labelled by the reference it was given by, never merged into the other's.
+    parts = tmp_path / "res" / "parts"
+    parts.mkdir(parents=True)
+    for ref, rms_b in (("radar-sparse", 8.0), ("standard/radar-sparse", 12.0)):
+        for ctrl, rms in (("pid", 10.0), ("bompc", rms_b)):
+            row = _row(ctrl, 1, rms=rms, rudder=100.0, prop=20.0, energy=1000.0,
+                       scenario="radar-sparse")
+            row.update(scenario_ref=ref, scenario_hash=(ref.replace("/", "") * 4)[:16],
+                       cell_id=f"{ref.replace('/', '-')}-{ctrl}")
+            write_part(parts, row)
+    cells = analyse(read_rows(tmp_path / "res"))
+    assert sorted((c.scenario, c.ratios["range_rms_m"][0]) for c in cells) == [
+        ("radar-sparse", pytest.approx(0.8)), ("standard/radar-sparse", pytest.approx(1.2))]
+    assert main(["campaign", "report", str(tmp_path / "res")]) == 0
+    out = capsys.readouterr().out
+    assert "| radar-sparse | defaults |" in out and "| standard/radar-sparse | defaults |" in out
+    report = tmp_path / "res" / "report"
+    assert sorted(p.name for p in report.glob("pareto_*.png")) == [
+        "pareto_radar-sparse.png", "pareto_standard_radar-sparse.png"]
