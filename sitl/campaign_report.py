@@ -184,6 +184,18 @@ def markdown(cells: Sequence[Cell], source: str) -> str:
         lines.append(f"| {c.scenario} | {_params_label(c.params)} | {seeds} | "
                      + " | ".join(_fmt_ratio(c.ratios.get(k, [])) for k in RATIO_KEYS)
                      + f" | {verdict} |")
+    sets: dict[str, list[Cell]] = defaultdict(list)
+    for c in cells:
+        sets[c.params].append(c)
+    if len(sets) > 1:  # which parameter set holds the most: the count a comparison needs
+        lines += ["", "## Bounds broken per BOMPC parameter set", "",
+                  "| BOMPC parameters | scenarios | bounds broken | scenarios with none |",
+                  "|---|---|---|---|"]
+        for params, cs in sorted(sets.items(), key=lambda kv: (
+                sum(len(c.flags) for c in kv[1]), _params_label(kv[0]))):
+            lines.append(f"| {_params_label(params)} | {len(cs)} | "
+                         f"{sum(len(c.flags) for c in cs)} | "
+                         f"{sum(1 for c in cs if not c.flags)} |")
     flagged = [c for c in cells if c.flags]
     lines += ["", f"## Bounds broken ({len(flagged)} of {len(cells)} cells)", ""]
     if not flagged:

@@ -106,6 +106,8 @@ def test_the_report_command_writes_markdown_and_a_pareto_plot_per_scenario(
     assert "| alpha | n_p=5 | 1 | 80% ± 0% (80%–80%) | 50% ± 0% (50%–50%)" in out
     assert "alpha (n_p=8): mean range RMS 12 m > PID's 10 m" in out
     assert "Bounds broken (2 of 4 cells)" in out
+    # Two parameter sets: each one's count over the scenarios, fewest broken first.
+    assert ("| n_p=5 | 2 | 0 | 2 |\n| n_p=8 | 2 | 2 | 0 |" in out)
     report = tmp_path / "res" / "report"
     assert (report / "report.md").read_text().startswith("# Campaign report")
     for scen in ("alpha", "beta"):
