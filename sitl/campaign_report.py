@@ -98,8 +98,7 @@ def analyse(rows: Sequence[Mapping[str, Any]]) -> list[Cell]:
             continue
         key = (r["scenario_hash"], r["params"], r["engine"], r["duration_s"])
         cell = cells.setdefault(key, Cell(label[r["scenario_hash"]], r["scenario_hash"],
-                                          r["params"],
-                                          r["engine"]))
+                                          r["params"], r["engine"]))
         p = pid.get((r["scenario_hash"], _reaching_pid(r["params"]), r["seed"], r["engine"],
                      r["duration_s"]))
         cell.bompc.append(dict(r))
