@@ -52,6 +52,7 @@ from numpy.typing import NDArray
 
 from mpc.target_filter import TargetFilter, TargetFilterParams
 from mpc.types import TRACKERS, TargetForecast, TargetTrack
+from mpc.weave import WeaveForecaster
 
 __all__ = [
     "TRACKERS",
@@ -852,7 +853,7 @@ class TargetFeed:
     def __init__(self, source: str, noise: SourceNoise | None = None,
                  params: TrackerParams | None = None, *, period_s: float | None = None,
                  forecast_steps: int = 30, forecast_dt_s: float = 1.0,
-                 tracker: str = "singer") -> None:
+                 tracker: str = "singer", weave: bool = False) -> None:
         if tracker not in TRACKERS:
             raise ValueError(f"tracker: {tracker!r} is not one of {', '.join(TRACKERS)}")
         self.source = source
@@ -877,6 +878,9 @@ class TargetFeed:
         """(t, speed) of the IMM's track at its last fixes (`IMM_SPEED_RATE_WINDOW_S`)."""
         self._speed_rate = 0.0
         """The IMM track's speed rate, worked out at each fix (`_imm_speed_rate`)."""
+        self.weave: WeaveForecaster | None = WeaveForecaster() if weave else None
+        """The weave forecaster on the track's course (`mpc.weave`), or None (off)."""
+        self._weave_restarts = 0
 
     def measurement(self, report: object, own_xy: tuple[float, float] | None,
                     to_ned: object = None) -> Measurement | None:
@@ -948,6 +952,8 @@ class TargetFeed:
             return False
         self._last_fix_t = t
         taken = self.tracker.update(meas)
+        if taken and self.weave is not None:
+            self._observe_course(t)
         if taken and self.imm is not None:
             est = self.imm.estimate(t)
             if est is not None:
@@ -956,6 +962,31 @@ class TargetFeed:
                 self._speeds.popleft()
             self._speed_rate = self._imm_speed_rate()
         return taken
+
+    def _observe_course(self, t: float) -> None:
+        """The track's course at a fix into the weave history (cleared on a restart)."""
+        assert self.weave is not None
+        restarts = self.tracker.counts.restarts
+        if restarts != self._weave_restarts:
+            self._weave_restarts = restarts
+            self.weave.clear()
+        course = self._course_at(t)
+        if course is None:
+            self.weave.clear()
+        else:
+            self.weave.observe(t, course)
+
+    def _course_at(self, t: float) -> float | None:
+        """The track's course at t, None without a track or below `STOPPED_SPEED_MPS`."""
+        if self.singer is not None:
+            tr = self.singer.target_track(t)
+            ok = tr is not None and tr.speed_mps >= STOPPED_SPEED_MPS
+            return tr.course_rad if ok and tr is not None else None
+        assert self.imm is not None
+        est = self.imm.estimate(t)
+        if est is None or est.speed_mps < STOPPED_SPEED_MPS:
+            return None
+        return math.atan2(float(est.x[3]), float(est.x[2]))
 
     def _imm_speed_rate(self) -> float:
         """The IMM track's speed rate: the slope of its speed over the last fixes, or 0."""
@@ -975,6 +1006,8 @@ class TargetFeed:
             age = t_s - self.singer.last_update_s
             fc = (self.singer.forecast(t_s, self.forecast_steps, self.forecast_dt_s)
                   if with_forecast else None)
+            if fc is not None and self.weave is not None and tr.speed_mps >= STOPPED_SPEED_MPS:
+                fc = self.weave.apply(fc, tr.course_rad)
             return replace(tr, forecast=fc,
                            coasting=age > self._coast_after_periods * self.period_s)
         assert self.imm is not None
@@ -988,6 +1021,8 @@ class TargetFeed:
         fc = (self.imm.forecast(t_s, self.forecast_steps, self.forecast_dt_s)
               if with_forecast else None)
         turn = max(-p.turn_rate_max_rad_s, min(p.turn_rate_max_rad_s, w))
+        if fc is not None and self.weave is not None and speed >= STOPPED_SPEED_MPS:
+            fc = self.weave.apply(fc, math.atan2(ve, vn))
         if speed < STOPPED_SPEED_MPS:
             # A stopped target has no course: hold the last one so the zone stays put.
             return TargetTrack(t_s, px, py, self._held_course, speed, 0.0, 0.0,
