@@ -113,6 +113,8 @@ class TargetConfig:
     tracker: str = _f("singer", choices=TRACKERS,
                       doc="singer: one Singer-model Kalman filter; imm: the multiple-model "
                           "tracker (docs/navigation.md)")
+    weave: bool = _f(False, doc="forecast a weaving target along the sinusoid fitted to its "
+                                "recent course (mpc.weave, docs/navigation.md)")
     rate_hz: float = _f(0.0, ge=0.0, le=50.0,
                         doc="expected report rate; 0 = the source's (radar 0.4, AIS 0.1, "
                             "MAVLink 1)")

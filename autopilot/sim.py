@@ -84,6 +84,7 @@ def _target_source_lines(spec: Any) -> list[str]:
 
     rate = 1.0 / AIS_CLASS_A_LONGEST_S if spec.schedule == "ais-class-a" else spec.rate_hz
     return [f"tracker = {spec.tracker!r}",
+            f"weave = {'true' if spec.weave else 'false'}",
             f"rate_hz = {float(rate)!r}",
             f"position_sigma_m = {float(spec.position_sigma_m)!r}",
             f"range_sigma_m = {float(spec.range_sigma_m)!r}",

@@ -118,7 +118,7 @@ class TargetTracker:
 
     def _new_feed(self) -> TargetFeed:
         return TargetFeed(self.source, self._noise, self._params, period_s=self.period_s,
-                          tracker=self.cfg.tracker)
+                          tracker=self.cfg.tracker, weave=self.cfg.weave)
 
     # ---- selection -----------------------------------------------------------------------
 

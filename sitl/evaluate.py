@@ -142,7 +142,8 @@ class _TargetLink:
         self.plant = plant
         self.sim = TargetSim(spec, trajectory, plant, rng)
         self.feed = TargetFeed(spec.kind, scenario_source_noise(spec),
-                               period_s=self.sim.period_s, tracker=spec.tracker)
+                               period_s=self.sim.period_s, tracker=spec.tracker,
+                               weave=spec.weave)
         self.timeout_s = (track_timeout_s(self.feed.period_s) if spec.target_timeout_s is None
                           else track_timeout_s(self.feed.period_s, spec.target_timeout_s))
         self.faults = list(simulated_faults(sc))

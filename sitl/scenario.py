@@ -138,6 +138,9 @@ class TargetSourceSpec:
     tracker: str = "singer"
     """The daemon's target tracker for this source (`mpc.tracker.TRACKERS`): its config
     ``[target] tracker``, and the evaluator's."""
+    weave: bool = False
+    """The tracker's forecast turned along the weave of its course (`mpc.weave`): the
+    daemon's ``[target] weave``, and the evaluator's."""
     target_timeout_s: float | None = None
     """The Target failsafe's timeout the operator sets for this source (FS_TGT_TMO, at least
     three report periods either way, `mpc.tracker.track_timeout_s`); None: the daemon's
@@ -525,6 +528,7 @@ def _target_source(t: _Table) -> TargetSourceSpec:
         schedule=t.string("schedule", "ais-class-a" if kind == "ais" and "rate_hz" not in
                           t.data else "fixed", choices=TARGET_SCHEDULES),
         tracker=t.string("tracker", "singer", choices=TRACKERS),
+        weave=t.boolean("weave", False),
         target_timeout_s=t.number("target_timeout_s", None, lo=0.5, hi=600.0),
     )
     t.done()

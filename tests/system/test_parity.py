@@ -16,6 +16,7 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from autopilot.sim import simulate
@@ -125,3 +126,31 @@ def test_a_track_made_again_within_the_timeout_holds_neither_engine(tmp_path: Pa
     sim_m = out["result"].metrics
     for key in PARITY_TOLERANCE:
         assert _close(key, sim_m[key], run.metrics[key]), (key, sim_m[key], run.metrics[key])
+
+
+def test_a_scenario_turns_on_the_weave_forecast_in_both_engines(tmp_path: Path) -> None:
+    """[sensors.target] weave = true reaches the daemon's `[target] weave` (its feed fits the
+    zig-zag's swing and turns its forecasts) and the evaluator's feed, and the two engines
+    still agree on the metrics."""
+    from sitl.evaluate import _TargetLink
+    from sitl.plant import Plant
+    from sitl.target import TargetTrajectory
+
+    base = load_scenario("zigzag")
+    sc = dataclasses.replace(base, target_source=dataclasses.replace(
+        base.target_source, tracker="imm", weave=True))
+    out, _ = _sim(sc, tmp_path, 300.0)
+    feed = out["daemon"].core.tracker._filter
+    assert feed.weave is not None and feed.weave.fits > 0
+    link = _TargetLink(sc, TargetTrajectory(sc.target, 10.0), Plant.from_scenario(sc),
+                       np.random.default_rng(0))
+    assert link.feed.weave is not None
+    off = dataclasses.replace(sc, target_source=dataclasses.replace(sc.target_source,
+                                                                    weave=False))
+    assert _TargetLink(off, TargetTrajectory(off.target, 10.0), Plant.from_scenario(off),
+                       np.random.default_rng(0)).feed.weave is None
+    run_m = run_scenario(sc, "bompc", duration_s=300.0).metrics
+    sim_m = out["result"].metrics
+    far = {k: (sim_m[k], run_m[k]) for k in PARITY_TOLERANCE if not _close(k, sim_m[k],
+                                                                            run_m[k])}
+    assert not far, f"zigzag with the weave: autopilot sim vs sitl run differ: {far}"
