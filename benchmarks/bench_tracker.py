@@ -12,7 +12,10 @@ take the same reports:
 - ``singer``: the same filter as the daemon runs it by default (mpc.tracker.SingerTracker
   with mpc.tracker.singer_params: its radar rule, a restart keeps the velocity, restarts
   within half the Target timeout), forecast by its own model;
-- ``imm``: mpc.tracker (CV + CT IMM, polar radar model), forecast by its own models.
+- ``imm``: mpc.tracker (CV + CT IMM, polar radar model), forecast by its own models;
+- ``singer+weave``, ``imm+weave`` (``--weave``): the same filters, their forecasts turned
+  along the weave fitted to their course history (mpc.weave, as `TargetFeed(weave=True)`
+  does); the filters' states, and so their NEES, restarts and losses, are theirs.
 
 At every second from ``SKIP_S`` on it records the position error of the forecast 1, 5, 10
 and 30 s ahead against the truth, and the NEES of the position-velocity estimate (4 dof).
@@ -47,6 +50,7 @@ from mpc.tracker import (
     ais_velocity_cov,
     singer_params,
 )
+from mpc.weave import WeaveForecaster
 from sitl.scenario import Scenario, load_scenario
 from sitl.target import TargetSensor, TargetTrajectory
 
@@ -105,11 +109,40 @@ def _own_xy(traj: TargetTrajectory, t: float, behind_m: float) -> tuple[float, f
     return back.x_m, back.y_m
 
 
+def _course(vn: float, ve: float) -> float | None:
+    return math.atan2(ve, vn) if math.hypot(vn, ve) >= 0.15 else None
+
+
+def _weave_epoch(w: WeaveForecaster, score: Score, fc: object, course: float | None,
+                 future: dict[int, object], in_drop: bool) -> None:
+    """Score a filter's forecast turned along its weave (the filter's own where none)."""
+    if course is not None:
+        fc = w.apply(fc, course)  # type: ignore[arg-type]
+    for h, st in future.items():
+        score.err[h].append(math.hypot(fc.x_m[h] - st.x_m,  # type: ignore[attr-defined]
+                                       fc.y_m[h] - st.y_m))  # type: ignore[attr-defined]
+        if h == 10 and not in_drop:
+            score.err_clear.append(score.err[h][-1])
+
+
+def _observe(w: WeaveForecaster, restarts: int, seen: list[int], t: float,
+             course: float | None) -> None:
+    """The course at a fix into a weave history, as TargetFeed._observe_course does."""
+    if restarts != seen[0]:
+        seen[0] = restarts
+        w.clear()
+    if course is None:
+        w.clear()
+    else:
+        w.observe(t, course)
+
+
 def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
             params: TrackerParams | None = None, *, forecasts: bool = True,
-            singer: Score | None = None) -> None:
+            singer: Score | None = None, weave: tuple[Score, Score] | None = None) -> None:
     """One seed of one scenario: the trackers on the same reports (``forecasts`` False:
-    NEES, restarts and losses only; ``singer`` None: the old filter and the IMM only)."""
+    NEES, restarts and losses only; ``singer`` None: the old filter and the IMM only;
+    ``weave``: (singer+weave, imm+weave) scores, which need ``singer`` and ``forecasts``)."""
     spec = sc.target_source
     traj = TargetTrajectory(sc.target, sc.duration_s + max(HORIZONS_S) + 60.0)
     rng = np.random.default_rng(seed)
@@ -126,6 +159,8 @@ def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
     f_imm = ImmTracker(params)
     f_sng = SingerTracker(singer_params(spec.kind, noise, sensor.period_s))
     sng_restarts = 0
+    w_sng, w_imm = WeaveForecaster(), WeaveForecaster()
+    seen_sng, seen_imm = [0], [0]
     nees_old: list[float] = []
     nees_imm: list[float] = []
     nees_sng: list[float] = []
@@ -141,9 +176,14 @@ def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
             fix = sensor.observe(t_fix, ox, oy)
             _feed_old(f_old, fix, spec, ox, oy)
             meas = _measurement(fix, spec, noise, ox, oy)
-            f_imm.update(meas)
-            if singer is not None:
-                f_sng.update(meas)
+            if f_imm.update(meas) and weave is not None:
+                e = f_imm.estimate(t_fix)
+                _observe(w_imm, f_imm.counts.restarts, seen_imm, t_fix,
+                         None if e is None else _course(float(e.x[2]), float(e.x[3])))
+            if singer is not None and f_sng.update(meas) and weave is not None:
+                tr_w = f_sng.target_track(t_fix)
+                _observe(w_sng, f_sng.counts.restarts, seen_sng, t_fix,
+                         None if tr_w is None or tr_w.speed_mps < 0.15 else tr_w.course_rad)
         if f_old.resets > last_resets:
             old.restarts += f_old.resets - last_resets
             last_resets = f_old.resets
@@ -190,17 +230,23 @@ def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
                 _epoch(singer, nees_sng, in_drop)
             else:
                 x_s, p_s = f_sng.filter.state_at(t)
-                _epoch(singer, nees_sng, in_drop, tv, x_s[:4], p_s[:4, :4],
-                       f_sng.forecast(t, max(HORIZONS_S), 1.0) if forecasts else None, future,
+                fc_s = f_sng.forecast(t, max(HORIZONS_S), 1.0) if forecasts else None
+                _epoch(singer, nees_sng, in_drop, tv, x_s[:4], p_s[:4, :4], fc_s, future,
                        coasting=t - f_sng.last_update_s > 1.5 * sensor.period_s)
+                if weave is not None:
+                    _weave_epoch(w_sng, weave[0], fc_s, _course(float(x_s[2]), float(x_s[3])),
+                                 future, in_drop)
         # imm
         est = f_imm.estimate(t)
         if est is None:
             _epoch(imm, nees_imm, in_drop)
         else:
-            _epoch(imm, nees_imm, in_drop, tv, est.x[:4], est.cov[:4, :4],
-                   f_imm.forecast(t, max(HORIZONS_S), 1.0) if forecasts else None, future,
+            fc_i = f_imm.forecast(t, max(HORIZONS_S), 1.0) if forecasts else None
+            _epoch(imm, nees_imm, in_drop, tv, est.x[:4], est.cov[:4, :4], fc_i, future,
                    coasting=est.coasting)
+            if weave is not None:
+                _weave_epoch(w_imm, weave[1], fc_i, _course(float(est.x[2]), float(est.x[3])),
+                             future, in_drop)
     old.nees.append(np.array(nees_old))
     imm.nees.append(np.array(nees_imm))
     if singer is not None:
@@ -275,14 +321,24 @@ def score(name: str, seeds: int | Sequence[int],
 def score3(name: str, seeds: int | Sequence[int],
            params: TrackerParams | None = None) -> tuple[Score, Score, Score]:
     """The old filter, the Singer filter as the daemon runs it, and the IMM."""
-    sc = load_scenario(name)
-    old, singer, imm = Score(), Score(), Score()
-    for seed in (range(seeds) if isinstance(seeds, int) else seeds):
-        run_one(sc, seed, old, imm, params, singer=singer)
+    old, singer, imm, _ = score_all(name, seeds, params)
     return old, singer, imm
 
 
-def _rows(name: str, old: Score, singer: Score, imm: Score, n_seeds: int) -> list[str]:
+def score_all(name: str, seeds: int | Sequence[int], params: TrackerParams | None = None,
+              *, weave: bool = False
+              ) -> tuple[Score, Score, Score, tuple[Score, Score] | None]:
+    """`score3`, and with ``weave`` the (singer+weave, imm+weave) scores as well."""
+    sc = load_scenario(name)
+    old, singer, imm = Score(), Score(), Score()
+    woven = (Score(), Score()) if weave else None
+    for seed in (range(seeds) if isinstance(seeds, int) else seeds):
+        run_one(sc, seed, old, imm, params, singer=singer, weave=woven)
+    return old, singer, imm, woven
+
+
+def _rows(name: str, old: Score, singer: Score, imm: Score, n_seeds: int,
+          woven: tuple[Score, Score] | None = None) -> list[str]:
     lines = []
     for label, s in (("old", old), ("singer", singer), ("imm", imm)):
         mean, lo, hi, inside = s.nees_summary()
@@ -290,7 +346,14 @@ def _rows(name: str, old: Score, singer: Score, imm: Score, n_seeds: int) -> lis
                f"{mean:.2f}", f"{lo:.2f}-{hi:.2f}", f"{inside:.2f}", str(s.restarts),
                str(s.zero_speed_restarts), f"{s.lost_s / n_seeds:.0f}"]
         lines.append("  ".join(f"{c:>12}" for c in row))
-    for label, s in (("singer", singer), ("imm", imm)):
+    pairs = [("singer", singer), ("imm", imm)]
+    if woven is not None:  # the filters' own NEES, restarts and losses: not repeated
+        for label, s in (("singer+weave", woven[0]), ("imm+weave", woven[1])):
+            row = [name, label, *(f"{s.rms(h):.1f}" for h in HORIZONS_S),
+                   f"{s.rms_clear():.1f}"]
+            lines.append("  ".join(f"{c:>12}" for c in row))
+        pairs += [("singer+weave", woven[0]), ("imm+weave", woven[1])]
+    for label, s in pairs:
         lines.append(f"{'':>12}  10 s-ahead RMS {label}/old = {s.rms(10) / old.rms(10):.2f} "
                      f"(outside dropouts {s.rms_clear() / old.rms_clear():.2f})")
     return lines
@@ -302,6 +365,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--seed", type=int, action="append", default=None,
                    help="one seed on its own row (repeatable); replaces --seeds")
     p.add_argument("--scenario", action="append", default=None)
+    p.add_argument("--weave", action="store_true",
+                   help="also score each filter's forecast turned along its weave (mpc.weave)")
     args = p.parse_args(argv)
     names = args.scenario or list(DEFAULT_SCENARIOS)
     head = ("scenario", "tracker", *(f"rms{h}s_m" for h in HORIZONS_S), "rms10s_clr",
@@ -314,8 +379,8 @@ def main(argv: Sequence[str] | None = None) -> int:
               "rms10s_clr: forecasts made outside dropouts")
         print("  ".join(f"{h:>12}" for h in head))
         for name in names:
-            old, singer, imm = score3(name, seeds)
-            print("\n".join(_rows(name, old, singer, imm, len(seeds))), flush=True)
+            old, singer, imm, woven = score_all(name, seeds, weave=args.weave)
+            print("\n".join(_rows(name, old, singer, imm, len(seeds), woven)), flush=True)
     return 0
 
 
