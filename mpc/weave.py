@@ -9,10 +9,11 @@ course of the track at each fix, fits
 
     χ(τ) = a + b·τ + A·sin(Ωτ) + B·cos(Ωτ)        (τ = t − t_now)
 
-by linear least squares at each period of `WeaveParams.periods_s` (the trend alone is the
+by linear least squares at each period of `WeaveParams.periods_s` that the history spans
+`min_periods` times with `min_samples_per_period` samples a period (the trend alone is the
 fit without the last two terms), and keeps the best period if the swing explains most of
-what the trend does not (R² ≥ `min_r2` against the trend-only fit) with an amplitude of at
-least `min_amplitude_rad` and the history spans at least `min_periods` of it. The forecast
+what the trend does not (R² ≥ `min_r2` against the trend-only fit, adjusted for the two
+coefficients it adds) with an amplitude of at least `min_amplitude_rad`. The forecast
 then keeps the filter's own step lengths (its speed and speed rate) and turns them along
 χ_now + g(s) − g(0), g the fit without its constant: the tracker's position now, the
 fitted swing ahead. Without an accepted fit the filter's forecast stands as it is. This is a
@@ -61,14 +62,19 @@ class WeaveParams:
     """Smallest swing of the course taken as a weave."""
     min_samples: int = 12
     """Fewest course samples a fit is made from."""
+    min_samples_per_period: float = 8.0
+    """A period is tried only if the history holds this many samples of it: a slow source
+    (AIS at 10 s) cannot resolve a swing, and four coefficients fit a few reports of one
+    alteration as well as a weave (docs/evaluation.md)."""
 
     def __post_init__(self) -> None:
         if not self.window_s > 0.0 or not self.periods_s or min(self.periods_s) <= 0.0:
             raise ValueError("WeaveParams: window_s and every period must be > 0")
         if not 0.0 < self.min_r2 < 1.0:
             raise ValueError(f"WeaveParams.min_r2 must be in (0, 1), got {self.min_r2}")
-        if self.min_periods <= 0.0 or self.min_samples < 5:
-            raise ValueError("WeaveParams: min_periods must be > 0 and min_samples ≥ 5")
+        if self.min_periods <= 0.0 or self.min_samples < 5 or self.min_samples_per_period <= 0:
+            raise ValueError("WeaveParams: min_periods and min_samples_per_period must be > 0 "
+                             "and min_samples ≥ 5")
 
 
 @dataclass(frozen=True, slots=True)
@@ -155,7 +161,9 @@ class WeaveForecaster:
             coef = np.linalg.lstsq(a, chi, rcond=None)[0]
             return float(np.sum((chi - a @ coef) ** 2)), period, coef
 
-        tried = [solve(period) for period in p.periods_s if span >= p.min_periods * period]
+        n = len(chi)
+        tried = [solve(period) for period in p.periods_s if span >= p.min_periods * period
+                 and n * period >= p.min_samples_per_period * span]
         if not tried:
             return None
         i = min(range(len(tried)), key=lambda k: tried[k][0])
@@ -174,7 +182,8 @@ class WeaveForecaster:
                 if refined[0] < best[0]:
                     best = refined
         r, period, coef = best
-        r2 = 1.0 - r / r0
+        # R² adjusted for the two coefficients the swing adds (n − 4 against n − 2 dof).
+        r2 = 1.0 - (r / (n - 4)) / (r0 / (n - 2))
         fit = WeaveFit(t_s, period, float(coef[1]), float(coef[2]), float(coef[3]), r2)
         if r2 < p.min_r2 or fit.amplitude_rad < p.min_amplitude_rad:
             return None

@@ -139,3 +139,14 @@ def test_a_feed_with_the_weave_forecasts_a_zig_zag_closer_and_tracks_it_the_same
     assert woven.weave is not None and woven.weave.fits > 0
     rms = lambda e: math.sqrt(np.mean(np.square(e)))  # noqa: E731
     assert rms(err_woven) < 0.85 * rms(err_plain)
+
+
+def test_a_slow_source_cannot_make_a_weave_of_one_alteration() -> None:
+    """AIS at 10 s gives a dozen courses in the window: four coefficients would fit a turn
+    there as well as a swing (standard/ais-slow went from 100% to 124% of the PID's range
+    RMS before this rule), so no period is tried that it samples fewer than 8 times."""
+    turn = lambda t: math.radians(min(max(t - 40.0, 0.0) * 2.0, 90.0))  # noqa: E731
+    w, t = _history(turn, dt_s=10.0, noise_deg=0.5)
+    assert w.fit(t) is None
+    w, t = _history(_sine, dt_s=10.0, noise_deg=0.5)  # five samples a period: not resolved
+    assert w.fit(t) is None
