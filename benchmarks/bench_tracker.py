@@ -42,6 +42,7 @@ from scipy.stats import chi2
 
 from mpc.target_filter import TargetFilter, TargetFilterParams, predict_target
 from mpc.tracker import (
+    STOPPED_SPEED_MPS,
     ImmTracker,
     Measurement,
     SingerTracker,
@@ -110,7 +111,8 @@ def _own_xy(traj: TargetTrajectory, t: float, behind_m: float) -> tuple[float, f
 
 
 def _course(vn: float, ve: float) -> float | None:
-    return math.atan2(ve, vn) if math.hypot(vn, ve) >= 0.15 else None
+    """A track's course, None below `STOPPED_SPEED_MPS` (as TargetFeed takes it)."""
+    return math.atan2(ve, vn) if math.hypot(vn, ve) >= STOPPED_SPEED_MPS else None
 
 
 def _weave_epoch(w: WeaveForecaster, score: Score, fc: object, course: float | None,
@@ -183,7 +185,8 @@ def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
             if singer is not None and f_sng.update(meas) and weave is not None:
                 tr_w = f_sng.target_track(t_fix)
                 _observe(w_sng, f_sng.counts.restarts, seen_sng, t_fix,
-                         None if tr_w is None or tr_w.speed_mps < 0.15 else tr_w.course_rad)
+                         None if tr_w is None or tr_w.speed_mps < STOPPED_SPEED_MPS
+                         else tr_w.course_rad)
         if f_old.resets > last_resets:
             old.restarts += f_old.resets - last_resets
             last_resets = f_old.resets

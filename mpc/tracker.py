@@ -980,8 +980,9 @@ class TargetFeed:
         """The track's course at t, None without a track or below `STOPPED_SPEED_MPS`."""
         if self.singer is not None:
             tr = self.singer.target_track(t)
-            ok = tr is not None and tr.speed_mps >= STOPPED_SPEED_MPS
-            return tr.course_rad if ok and tr is not None else None
+            if tr is None or tr.speed_mps < STOPPED_SPEED_MPS:
+                return None
+            return tr.course_rad
         assert self.imm is not None
         est = self.imm.estimate(t)
         if est is None or est.speed_mps < STOPPED_SPEED_MPS:
