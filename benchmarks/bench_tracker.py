@@ -120,23 +120,17 @@ def _weave_epoch(w: WeaveForecaster, score: Score, fc: object, course: float | N
     """Score a filter's forecast turned along its weave (the filter's own where none)."""
     if course is not None:
         fc = w.apply(fc, course)  # type: ignore[arg-type]
+    _score_forecast(score, fc, future, in_drop)
+
+
+def _score_forecast(score: Score, fc: object, future: dict[int, object],
+                    in_drop: bool) -> None:
+    """A forecast's error at each horizon (and at 10 s outside the dropouts)."""
     for h, st in future.items():
         score.err[h].append(math.hypot(fc.x_m[h] - st.x_m,  # type: ignore[attr-defined]
                                        fc.y_m[h] - st.y_m))  # type: ignore[attr-defined]
         if h == 10 and not in_drop:
             score.err_clear.append(score.err[h][-1])
-
-
-def _observe(w: WeaveForecaster, restarts: int, seen: list[int], t: float,
-             course: float | None) -> None:
-    """The course at a fix into a weave history, as TargetFeed._observe_course does."""
-    if restarts != seen[0]:
-        seen[0] = restarts
-        w.clear()
-    if course is None:
-        w.clear()
-    else:
-        w.observe(t, course)
 
 
 def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
@@ -162,7 +156,6 @@ def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
     f_sng = SingerTracker(singer_params(spec.kind, noise, sensor.period_s))
     sng_restarts = 0
     w_sng, w_imm = WeaveForecaster(), WeaveForecaster()
-    seen_sng, seen_imm = [0], [0]
     nees_old: list[float] = []
     nees_imm: list[float] = []
     nees_sng: list[float] = []
@@ -180,13 +173,12 @@ def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
             meas = _measurement(fix, spec, noise, ox, oy)
             if f_imm.update(meas) and weave is not None:
                 e = f_imm.estimate(t_fix)
-                _observe(w_imm, f_imm.counts.restarts, seen_imm, t_fix,
-                         None if e is None else _course(float(e.x[2]), float(e.x[3])))
+                w_imm.follow(t_fix, None if e is None else _course(float(e.x[2]), float(e.x[3])),
+                             f_imm.counts.restarts)
             if singer is not None and f_sng.update(meas) and weave is not None:
                 tr_w = f_sng.target_track(t_fix)
-                _observe(w_sng, f_sng.counts.restarts, seen_sng, t_fix,
-                         None if tr_w is None or tr_w.speed_mps < STOPPED_SPEED_MPS
-                         else tr_w.course_rad)
+                w_sng.follow(t_fix, None if tr_w is None or tr_w.speed_mps < STOPPED_SPEED_MPS
+                             else tr_w.course_rad, f_sng.counts.restarts)
         if f_old.resets > last_resets:
             old.restarts += f_old.resets - last_resets
             last_resets = f_old.resets
@@ -266,11 +258,7 @@ def _epoch(score: Score, nees: list[float], in_drop: bool,
         nees.append(math.nan)
         score.lost_s += 0.0 if in_drop else 1.0
         return
-    for h, st in (future or {}).items():
-        score.err[h].append(math.hypot(fc.x_m[h] - st.x_m,  # type: ignore[attr-defined]
-                                       fc.y_m[h] - st.y_m))  # type: ignore[attr-defined]
-        if h == 10 and not in_drop:
-            score.err_clear.append(score.err[h][-1])
+    _score_forecast(score, fc, future or {}, in_drop)
     d = truth - x
     nees.append(float(d @ np.linalg.solve(cov, d)))
     if coasting and not in_drop:

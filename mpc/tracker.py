@@ -880,7 +880,6 @@ class TargetFeed:
         """The IMM track's speed rate, worked out at each fix (`_imm_speed_rate`)."""
         self.weave: WeaveForecaster | None = WeaveForecaster() if weave else None
         """The weave forecaster on the track's course (`mpc.weave`), or None (off)."""
-        self._weave_restarts = 0
 
     def measurement(self, report: object, own_xy: tuple[float, float] | None,
                     to_ned: object = None) -> Measurement | None:
@@ -953,7 +952,7 @@ class TargetFeed:
         self._last_fix_t = t
         taken = self.tracker.update(meas)
         if taken and self.weave is not None:
-            self._observe_course(t)
+            self.weave.follow(t, self._course_at(t), self.tracker.counts.restarts)
         if taken and self.imm is not None:
             est = self.imm.estimate(t)
             if est is not None:
@@ -962,19 +961,6 @@ class TargetFeed:
                 self._speeds.popleft()
             self._speed_rate = self._imm_speed_rate()
         return taken
-
-    def _observe_course(self, t: float) -> None:
-        """The track's course at a fix into the weave history (cleared on a restart)."""
-        assert self.weave is not None
-        restarts = self.tracker.counts.restarts
-        if restarts != self._weave_restarts:
-            self._weave_restarts = restarts
-            self.weave.clear()
-        course = self._course_at(t)
-        if course is None:
-            self.weave.clear()
-        else:
-            self.weave.observe(t, course)
 
     def _course_at(self, t: float) -> float | None:
         """The track's course at t, None without a track or below `STOPPED_SPEED_MPS`."""

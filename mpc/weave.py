@@ -108,6 +108,7 @@ class WeaveForecaster:
         self._hist: deque[tuple[float, float]] = deque()
         self._version = 0
         self._memo: tuple[tuple[int, float], WeaveFit | None] | None = None
+        self._restarts = 0
         self.fits = 0
         """Forecasts turned along an accepted fit."""
 
@@ -115,6 +116,17 @@ class WeaveForecaster:
         """Forget the history (a new track: its course is not the old one's)."""
         self._hist.clear()
         self._version += 1
+
+    def follow(self, t_s: float, course_rad: float | None, restarts: int) -> None:
+        """The track's course at a fix (None: no track, or stopped) and its filter's restart
+        count: a restart or no course clears the history, a course is observed."""
+        if restarts != self._restarts:
+            self._restarts = restarts
+            self.clear()
+        if course_rad is None:
+            self.clear()
+        else:
+            self.observe(t_s, course_rad)
 
     def observe(self, t_s: float, course_rad: float) -> None:
         """The track's course at a fix; unwrapped against the last sample."""
