@@ -252,11 +252,13 @@ class TargetTracker:
         """True while the target has been seen within ``lose_after_s``."""
         return self.age_s(t) <= self.lose_after_s
 
-    def track(self, t: float) -> TargetTrack | None:
-        """The filtered target at t, None before the first fix or once lost."""
+    def track(self, t: float, *, with_forecast: bool = True) -> TargetTrack | None:
+        """The filtered target at t, None before the first fix or once lost; without its
+        forecast where the caller reads only the state (telemetry: the forecast is the
+        tracker's costliest step, docs/evaluation.md, and the streams tick at 20 Hz)."""
         if not self.valid(t):
             return None
-        tr = self._filter.track(t)
+        tr = self._filter.track(t, with_forecast=with_forecast)
         if tr is None:
             return None
         values = (tr.t_s, tr.x_m, tr.y_m, tr.course_rad, tr.speed_mps, tr.speed_rate_mps2,
@@ -272,7 +274,7 @@ class TargetTracker:
     ) -> tuple[float, float] | None:
         """The filtered target's latitude and longitude at t, for telemetry."""
         convert = to_geodetic or self._to_geodetic
-        tr = self.track(t)
+        tr = self.track(t, with_forecast=False)
         if tr is None or convert is None:
             return None
         geo = convert(tr.x_m, tr.y_m)

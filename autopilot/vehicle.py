@@ -608,7 +608,7 @@ def build_telemetry(core: VehicleCore) -> gv.Telemetry:
             vel_acc_mps=motion.speed_acc_mps, yaw_rad=gnss_yaw,
             yaw_acc_rad=motion.heading_std_rad if math.isfinite(gnss_yaw) else math.nan))
     tinfo = gv.TargetInfo()
-    tt = core.tracker.track(now)
+    tt = core.tracker.track(now, with_forecast=False)  # the streams read the state only
     tgeo = core.nav.ned_to_geodetic(tt.x_m, tt.y_m) if tt is not None else None
     if tt is not None and tgeo is not None and core.tracker.valid(now):
         tlat, tlon, _ = tgeo
