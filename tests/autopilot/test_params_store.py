@@ -8,8 +8,9 @@ import os
 import struct
 from pathlib import Path
 
+import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import development as mavlink
 
@@ -170,11 +171,18 @@ def test_integer_values_roundtrip_c_cast(value: int) -> None:
 
 
 @given(st.floats(min_value=-(2**23), max_value=2**23, width=32))
+@example(131072.984375)  # 0.0156 below an integer where a float32's step is 0.0156: rounds up
 def test_float_sets_on_integers_truncate_after_ardupilots_rounding_addition(x: float) -> None:
-    """A float set on an integer is x + 0.01 away from zero, truncated (AP_Param::set_float)."""
+    """A float set on an integer is x + 0.01 away from zero, truncated (AP_Param::set_float).
+
+    ArduPilot adds in float32, so the sum itself rounds to the float32 grid: a value rounds
+    up to the next integer only within 0.01 plus half a float32 step of it (the step is
+    2**-6 at 2**17, where 131072.984375 + 0.01 is the float32 131073.0)."""
     got = decode_value("int", x)
     assert isinstance(got, int) and abs(got - x) < 1.0
-    assert got == math.trunc(x) or abs(x - round(x)) < 0.011  # only a near-integer rounds up
+    half_step = float(np.spacing(np.float32(abs(x)))) / 2.0
+    # only a near-integer rounds up
+    assert got == math.trunc(x) or abs(x - round(x)) <= 0.01 + half_step
     assert decode_value("int", float(round(x))) == round(x)
 
 
