@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import gc
 import json
 import math
 import os
@@ -63,6 +64,24 @@ def limit_blas_threads() -> int:
 
     threadpool_limits(limits=1)
     return max((int(p["num_threads"]) for p in threadpool_info()), default=1)
+
+
+def freeze_startup_heap() -> int:
+    """Move every object alive into the garbage collector's permanent generation
+    (``gc.freeze``); return how many it holds. For a process that runs one daemon.
+
+    What is alive once the daemon is built is mostly the imported libraries' heap (numpy,
+    scipy, numba, pymavlink: about 140 000 objects), alive as long as the process. Left in
+    the collected generations, every full collection walks it, a pause of tens of
+    milliseconds inside the 1 Hz loop, and the interpreter walks it once more at exit (0.2 s
+    of a 600 s `autopilot sim`). Frozen, collections see only what the running daemon
+    allocates; what becomes garbage later is collected as before. What is frozen stays for
+    the process's lifetime, garbage among it included, so only a process's entry point
+    calls this, once, when its daemon is built: not a library user, who may build many
+    (tests, the campaign's evaluator engine).
+    """
+    gc.freeze()
+    return gc.get_freeze_count()
 
 
 class Daemon:
@@ -403,6 +422,7 @@ def main(args: argparse.Namespace) -> int:
     log_dir = Path(args.log_dir) if args.log_dir else None
     notifier = Notifier.from_env()
     daemon = Daemon(cfg, log_dir=log_dir, notifier=notifier, log_format=args.log_format)
+    freeze_startup_heap()
     try:
         return asyncio.run(daemon.run())
     finally:

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from autopilot.config import ConfigError, load_config
-from autopilot.daemon import Daemon
+from autopilot.daemon import Daemon, freeze_startup_heap
 from autopilot.modes import ModeNumber
 from autopilot.params import PARAMS
 from autopilot.vehicle import StepReport
@@ -207,6 +207,8 @@ async def simulate(args: argparse.Namespace, run_dir: Path) -> dict[str, Any]:
                  if args.controller == "bompc" else {})  # bad overrides fail before any file
     world, daemon = _build(args, sc, run_dir)
     _set_parameters(daemon, sc, overrides, getattr(args, "param", None) or [])
+    if getattr(args, "freeze_heap", False):  # a process of one run: `autopilot sim`, the soak
+        freeze_startup_heap()
     recorder = _StepRecorder(world)
     daemon.core.step_listeners.append(recorder.on_step)
     for listener in getattr(args, "step_listeners", []):
@@ -396,7 +398,7 @@ def main(args: argparse.Namespace) -> int:
         worst = 0
         for name in names:
             one = argparse.Namespace(**{**vars(args), "suite": None, "scenario": name,
-                                        "out": str(base / Path(name).stem)})
+                                        "out": str(base / Path(name).stem), "in_suite": True})
             worst = max(worst, main(one))
         return worst
 
@@ -412,9 +414,11 @@ def main(args: argparse.Namespace) -> int:
     run_dir.mkdir(parents=True, exist_ok=True)
     factory = (lambda: ScaledTimeEventLoop(args.speed)) if args.realtime else \
         VirtualTimeEventLoop
+    one_run = argparse.Namespace(**{**vars(args), "freeze_heap": not getattr(
+        args, "in_suite", False)})  # a suite's runs share the process: nothing frozen
     try:
         with asyncio.Runner(loop_factory=factory) as runner:
-            out = runner.run(simulate(args, run_dir))
+            out = runner.run(simulate(one_run, run_dir))
     except (ScenarioError, ConfigError, ValueError, FileNotFoundError) as exc:
         print(f"autopilot sim: {exc}", file=sys.stderr)
         return 2

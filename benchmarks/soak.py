@@ -67,7 +67,8 @@ def soak(hours: float, out_dir: Path) -> dict[str, Any]:
 
     args = argparse.Namespace(
         scenario=sc, controller="bompc", duration=duration, seed=None, realtime=False,
-        speed=1.0, gcs=[], out=None, json=False, no_plots=True, gnss_protocol="nmea", param=[
+        speed=1.0, gcs=[], out=None, json=False, no_plots=True, gnss_protocol="nmea",
+        freeze_heap=True, param=[
             "FS_RESUME=1", "FS_ACT_ACT=0"], rotate_mb=0.05, step_listeners=[on_step])
     wall0 = time.perf_counter()
     with asyncio.Runner(loop_factory=VirtualTimeEventLoop) as runner:

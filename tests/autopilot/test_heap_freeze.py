@@ -1,0 +1,40 @@
+"""`autopilot sim` freezes its start-up heap in a process of one run, and not in a suite.
+
+Frozen objects are never collected, so a process that runs many daemons one after another
+(a suite) must not freeze: each run's leftovers would stay for the process's lifetime. Each
+case runs in a fresh interpreter, since freezing would also hold this test process's heap.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+_PROBE = textwrap.dedent("""
+    import gc, sys
+    from autopilot.cli import main
+    rc = main(sys.argv[1:])
+    print(rc, gc.get_freeze_count())
+""")
+
+
+def _run(tmp_path: Path, *args: str) -> tuple[int, int]:
+    out = subprocess.run([sys.executable, "-c", _PROBE, "sim", *args, "--duration", "3",
+                          "--no-plots", "--json", "--out", str(tmp_path / "run")],
+                         capture_output=True, text=True, timeout=300, check=True)
+    rc, frozen = out.stdout.split()[-2:]
+    return int(rc), int(frozen)
+
+
+def test_one_run_freezes_the_heap_built_before_the_loop(tmp_path: Path) -> None:
+    rc, frozen = _run(tmp_path, "--scenario", "paper-square")
+    assert rc == 0
+    assert frozen > 50_000  # the libraries' heap: numpy, scipy, numba, pymavlink
+
+
+def test_a_suite_freezes_nothing(tmp_path: Path) -> None:
+    rc, frozen = _run(tmp_path, "--suite", "standard")
+    assert rc == 0
+    assert frozen == 0
