@@ -72,8 +72,11 @@ class SimClock:
         handle = loop.call_at(when, _wake, fut)
         try:
             await fut
-        finally:
+        except BaseException:  # cancelled before the timer fired: drop the timer
             handle.cancel()
+            raise
+        # Woken by the timer: it has run and left the loop's heap, so there is nothing to
+        # cancel (a cancel() here would only count it and clear its fields, per sleep).
 
     def next_tick(self, period_s: float, after_s: float | None = None) -> int:
         """Index k of the first tick k·period_s at or after ``after_s`` (default: now)."""
