@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 from autopilot.config import GnssConfig
 from drivers.geodesy import TangentPlane
@@ -144,9 +145,12 @@ class _Receiver:
     """Recent good fixes (t, x, y) for a velocity when the receiver sends none."""
 
 
-@dataclass(frozen=True, slots=True)
-class _Heading:
-    """One heading candidate: where it came from, the value, when, and the antennas used."""
+class _Heading(NamedTuple):
+    """One heading candidate: where it came from, the value, when, and the antennas used.
+
+    A named tuple, not a frozen dataclass: one is made for every fix and velocity, and a
+    tuple is built in one step where a frozen dataclass sets its fields one by one.
+    """
 
     label: str
     psi: float | None
@@ -160,7 +164,10 @@ _REAL = (int, float)
 def _finite(*values: object) -> bool:
     """True if every value is a real, finite number."""
     for v in values:
-        if isinstance(v, bool) or not isinstance(v, _REAL) or not math.isfinite(v):
+        if type(v) is float:  # the usual case, one test short of the general one below
+            if not math.isfinite(v):
+                return False
+        elif isinstance(v, bool) or not isinstance(v, _REAL) or not math.isfinite(v):
             return False
     return True
 
@@ -249,6 +256,20 @@ class Navigator:
             "bow": _Receiver("bow", gnss_cfg.bow.antenna_x_m, gnss_cfg.bow.antenna_y_m),
             "stern": _Receiver("stern", gnss_cfg.stern.antenna_x_m, gnss_cfg.stern.antenna_y_m),
         }
+        bow, stern = self._rx["bow"], self._rx["stern"]
+        self._partner = {"bow": stern, "stern": bow}
+        # The configured bow − stern baseline (body frame), its length and bearing: fixed by
+        # the (frozen) config, so worked out here rather than at every fix and velocity.
+        self._base_x_m = bow.ant_x_m - stern.ant_x_m
+        self._base_y_m = bow.ant_y_m - stern.ant_y_m
+        self._base_len_m = math.hypot(self._base_x_m, self._base_y_m)
+        self._base_bearing_rad = math.atan2(self._base_y_m, self._base_x_m)
+        # _epoch_complete's bounds: half the faster receiver's period, and each partner's.
+        self._heading_source = gnss_cfg.heading_source
+        self._cog_min_speed_mps = gnss_cfg.cog_min_speed_mps
+        self._pair_skew_s = 0.5 / max(gnss_cfg.bow.rate_hz, gnss_cfg.stern.rate_hz)
+        self._partner_period_s = {"bow": 1.0 / gnss_cfg.stern.rate_hz,
+                                  "stern": 1.0 / gnss_cfg.bow.rate_hz}
         self._origin: tuple[float, float, float] | None = None
         self._plane: TangentPlane | None = None
         if origin is not None and _sane_geodetic(*origin):
@@ -296,7 +317,12 @@ class Navigator:
         alt = self._origin[2] if alt_m is None else alt_m
         if not _sane_geodetic(lat_deg, lon_deg, alt):
             return None
-        n, e, _ = self._tangent_plane().to_ned(float(lat_deg), float(lon_deg), float(alt))
+        return self._sane_to_ned(lat_deg, lon_deg, alt)
+
+    def _sane_to_ned(self, lat_deg: float, lon_deg: float, alt_m: float
+                     ) -> tuple[float, float] | None:
+        """`geodetic_to_ned` of a point `_sane_geodetic` has passed, once there is an origin."""
+        n, e, _ = self._tangent_plane().to_ned(float(lat_deg), float(lon_deg), float(alt_m))
         return (n, e) if math.isfinite(n) and math.isfinite(e) else None
 
     def ned_to_geodetic(
@@ -338,10 +364,12 @@ class Navigator:
         rx = self._receiver(msg.receiver, msg.t)
         if rx is None:
             return False
-        try:
-            quality = FixQuality(msg.quality)
-        except (ValueError, TypeError):
-            quality = None
+        quality: FixQuality | None = msg.quality
+        if type(quality) is not FixQuality:  # FixQuality(q) is q itself for a FixQuality
+            try:
+                quality = FixQuality(msg.quality)
+            except (ValueError, TypeError):
+                quality = None
         if quality is None or not _sane_geodetic(msg.lat_deg, msg.lon_deg, msg.alt_m):
             self.rejected_absurd += 1
             return False
@@ -354,7 +382,7 @@ class Navigator:
             return False
         if self._origin is None:
             self._origin = (float(msg.lat_deg), float(msg.lon_deg), float(msg.alt_m))
-        ned = self.geodetic_to_ned(msg.lat_deg, msg.lon_deg, msg.alt_m)
+        ned = self._sane_to_ned(msg.lat_deg, msg.lon_deg, msg.alt_m)  # sane: checked above
         if ned is None:
             self.rejected_absurd += 1
             return False
@@ -379,10 +407,9 @@ class Navigator:
 
     def _cross_check(self, rx: _Receiver, t: float) -> None:
         """Check a new fix against the partner's: baseline length and bearing (see __init__)."""
-        other = self._rx["stern" if rx.name == "bow" else "bow"]
+        other = self._partner[rx.name]
         bow, stern = self._rx["bow"], self._rx["stern"]
-        bx, by = bow.ant_x_m - stern.ant_x_m, bow.ant_y_m - stern.ant_y_m
-        expected = math.hypot(bx, by)
+        expected = self._base_len_m
         if expected < MIN_BASELINE_M or not self._fresh(other, t):
             return
         pb, ps = self._antenna_ne(bow, t), self._antenna_ne(stern, t)
@@ -394,7 +421,7 @@ class Navigator:
             why = f"baseline {measured:.1f} m, not {expected:.2f} m"
         else:
             ref = self._reference_heading(t)
-            psi = math.atan2(de, dn) - math.atan2(by, bx)
+            psi = math.atan2(de, dn) - self._base_bearing_rad
             tol = self.bearing_tol_rad + math.atan2(3.0 * sigma, expected)
             if ref is not None and abs(_angle_diff(psi, ref)) > tol:
                 why = (f"baseline bearing {math.degrees(abs(_angle_diff(psi, ref))):.0f} deg "
@@ -448,11 +475,8 @@ class Navigator:
         partner's previous fix (carried forward by its velocity) is a noisier sample, so the
         heading is sampled when the pair is complete, or when the partner has missed a period.
         """
-        other = self._rx["stern" if rx.name == "bow" else "bow"]
-        rates = (self.cfg.bow.rate_hz, self.cfg.stern.rate_hz)
-        other_rate = self.cfg.stern.rate_hz if rx.name == "bow" else self.cfg.bow.rate_hz
-        age = rx.good_t - other.good_t
-        return age <= 0.5 / max(rates) or age > 1.0 / other_rate
+        age = rx.good_t - self._partner[rx.name].good_t
+        return age <= self._pair_skew_s or age > self._partner_period_s[rx.name]
 
     def _is_jump(self, rx: _Receiver, t: float, ned: tuple[float, float]) -> bool:
         """True if a fix is further from the last good one than its velocity allows."""
@@ -559,9 +583,10 @@ class Navigator:
 
     def _velocity_of(self, rx: _Receiver, t: float) -> tuple[float, float] | None:
         """The receiver's fresh N/E velocity, or its position slope when it sends none."""
-        if rx.vel_ne is not None and t - rx.vel_t <= self.timeout_s:
+        timeout = self.timeout_s
+        if rx.vel_ne is not None and t - rx.vel_t <= timeout:
             return rx.vel_ne
-        if not self._fresh(rx, t):
+        if not t - rx.good_t <= timeout:  # not _fresh
             return None
         t_min = rx.good_t - self.rate_window_s
         pts = [p for p in rx.track if p[0] >= t_min]
@@ -576,17 +601,26 @@ class Navigator:
     def _antenna_ne(self, rx: _Receiver, t: float) -> tuple[float, float]:
         """The antenna's position at t, carried from its last good fix by its velocity."""
         vel = self._velocity_of(rx, t)
-        dt = min(max(t - rx.good_t, -self.timeout_s), self.timeout_s)
         if vel is None:
             return rx.good_n, rx.good_e
+        # min(max(t − good_t, −timeout), timeout), spelt out as the comparisons the builtins
+        # make (this runs several times per message)
+        timeout = self.timeout_s
+        dt = t - rx.good_t
+        if -timeout > dt:
+            dt = -timeout
+        if timeout < dt:
+            dt = timeout
         return rx.good_n + vel[0] * dt, rx.good_e + vel[1] * dt
 
     def _heading_at(self, t: float) -> _Heading:
         """The best heading available at t, walking the degradation ladder."""
-        users = tuple(rx for rx in self._rx.values() if self._fresh(rx, t) and not rx.suspect)
+        timeout = self.timeout_s  # _fresh, inline: this runs for every fix and velocity
+        users = tuple([rx for rx in self._rx.values()
+                       if t - rx.good_t <= timeout and not rx.suspect])
         if not users:
             return _Heading("no-fix", None, -math.inf, ())
-        wanted = self.cfg.heading_source
+        wanted = self._heading_source
         if wanted != "baseline":
             heads = [rx for rx in self._rx.values() if t - rx.head_t <= self.heading_timeout_s]
             if heads:
@@ -594,20 +628,19 @@ class Navigator:
                 return _Heading(wanted, src.head_rad, src.head_t, users)
         if len(users) == 2:
             bow, stern = self._rx["bow"], self._rx["stern"]
-            bx, by = bow.ant_x_m - stern.ant_x_m, bow.ant_y_m - stern.ant_y_m
             t_pair = max(bow.good_t, stern.good_t)
             pb, ps = self._antenna_ne(bow, t_pair), self._antenna_ne(stern, t_pair)
             dn, de = pb[0] - ps[0], pb[1] - ps[1]
-            expected = math.hypot(bx, by)
+            expected = self._base_len_m
             if (expected >= MIN_BASELINE_M
                     and abs(math.hypot(dn, de) - expected) <= self.baseline_tol_m):
-                psi = math.atan2(de, dn) - math.atan2(by, bx)
+                psi = math.atan2(de, dn) - self._base_bearing_rad
                 return _Heading("dual", wrap_2pi(psi), t_pair, users)
             # No trustworthy baseline: carry on with the better antenna alone.
             users = (max(users, key=lambda rx: (rx.good_quality, rx.name == "bow")),)
         rx = users[0]
         vel = rx.vel_ne if t - rx.vel_t <= self.heading_timeout_s else None
-        if vel is not None and rx.sog_mps >= self.cfg.cog_min_speed_mps and math.hypot(*vel) > 0:
+        if vel is not None and rx.sog_mps >= self._cog_min_speed_mps and math.hypot(*vel) > 0:
             return _Heading(f"single-{rx.name}", wrap_2pi(math.atan2(vel[1], vel[0])),
                             rx.vel_t, users)
         return _Heading("no-heading", None, -math.inf, users)
