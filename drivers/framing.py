@@ -45,6 +45,10 @@ _START_NMEA = re.compile(rb"[$!]")
 _START_ANY = re.compile(rb"[$!]|\xb5\x62")
 _BODY = re.compile(rb"[\x20\x22\x23\x25-\x7e]*")  # printable ASCII except '!' and '$'
 _WHITESPACE = re.compile(rb"[\r\n]*")
+# The usual case in one match: line ends, then straight away a whole sentence and its CR/LF.
+# _split's general loop gives the same frame for it (no garbage before the start character,
+# a body that ends in CR/LF); anything else falls through to that loop.
+_WHOLE_LINE = re.compile(rb"[\r\n]*([$!][\x20\x22\x23\x25-\x7e]*)[\r\n]")
 
 LineHandler = Callable[[str, float], list[M]]
 FrameHandler = Callable[[bytes, float], list[M]]
@@ -143,6 +147,11 @@ class StreamDecoder(DecoderCounters, Generic[M]):
         i = 0
         frames: list[tuple[str, bytes]] = []
         while i < n:
+            line = _WHOLE_LINE.match(buf, i)
+            if line is not None and line.end(1) - line.start(1) <= MAX_LINE:
+                frames.append(("line", line[1]))
+                i = line.end()
+                continue
             i = _WHITESPACE.match(buf, i).end()  # type: ignore[union-attr]  # always matches
             match = self._start.search(buf, i)
             if match is None:
