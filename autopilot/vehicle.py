@@ -26,7 +26,7 @@ from autopilot.modes import (
     ModeInputs,
     ModeNumber,
 )
-from autopilot.navigation import Navigator
+from autopilot.navigation import Navigator, NavSolution
 from autopilot.params import ParamStore, consumer_fields
 from autopilot.targets import TargetTracker, normalise_id
 from autopilot.topics import Topic
@@ -381,7 +381,10 @@ class VehicleCore:
 
     # ---- the control step --------------------------------------------------------------------
     def _own_now(self, t_s: float) -> OwnShip | None:
-        sol = self.nav.solution(t_s)
+        return self._own_of(self.nav.solution(t_s), t_s)
+
+    def _own_of(self, sol: NavSolution, t_s: float) -> OwnShip | None:
+        """The own ship of navigation's solution at ``t_s``, with the actuators' state now."""
         if sol.own is None:
             return None
         fb = self.feedback.value
@@ -415,7 +418,7 @@ class VehicleCore:
     def _sample(self, now_s: float) -> tuple[OwnShip | None, TargetTrack | None, Health]:
         """Read every input with its age."""
         sol = self.nav.solution(now_s)
-        own = self._own_now(now_s) if sol.valid else None
+        own = self._own_of(sol, now_s) if sol.valid else None  # not a second solution(now_s)
         target = self.tracker.track(now_s)
         fb = self.feedback.value
         fault = False
