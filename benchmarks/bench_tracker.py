@@ -17,6 +17,13 @@ take the same reports:
   along the weave fitted to their course history (mpc.weave, as `TargetFeed(weave=True)`
   does); the filters' states, and so their NEES, restarts and losses, are theirs.
 
+With ``--bound``, two forecasts that no tracker can make, as yardsticks for what the reports
+allow: ``truth-cv`` holds straight on from the target's true position and velocity at the
+time of the newest report that came through (a tracker with no noise and no lag, which
+knows of a turn only once it is in its reports), and ``truth-ct`` the same with the true
+turn rate at that time. Inside a dropout both coast from the last report before it; what
+separates them there is whether the turn was known before the target fell silent.
+
 At every second from ``SKIP_S`` on it records the position error of the forecast 1, 5, 10
 and 30 s ahead against the truth, and the NEES of the position-velocity estimate (4 dof).
 It prints, per scenario and tracker: forecast RMS at each horizon, the NEES averaged over
@@ -133,12 +140,42 @@ def _score_forecast(score: Score, fc: object, future: dict[int, object],
             score.err_clear.append(score.err[h][-1])
 
 
+@dataclass
+class _Path:
+    """A forecast as `_score_forecast` reads it: positions at whole seconds ahead."""
+
+    x_m: list[float]
+    y_m: list[float]
+
+
+def _truth_forecast(traj: TargetTrajectory, t_report: float, t_now: float, steps: int,
+                    *, turn: bool) -> _Path:
+    """The target's true state at ``t_report`` carried on at constant speed (and, with
+    ``turn``, constant turn rate), sampled at ``t_now`` + 0..steps s."""
+    st = traj.state(t_report)
+    w = st.turn_rate_rad_s if turn else 0.0
+    xs, ys = [], []
+    for k in range(steps + 1):
+        tau = t_now + k - t_report
+        if abs(w) > 1e-9:
+            r = st.speed_mps / w
+            c = st.course_rad + w * tau
+            xs.append(st.x_m + r * (math.sin(c) - math.sin(st.course_rad)))
+            ys.append(st.y_m - r * (math.cos(c) - math.cos(st.course_rad)))
+        else:
+            xs.append(st.x_m + st.speed_mps * math.cos(st.course_rad) * tau)
+            ys.append(st.y_m + st.speed_mps * math.sin(st.course_rad) * tau)
+    return _Path(xs, ys)
+
+
 def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
             params: TrackerParams | None = None, *, forecasts: bool = True,
-            singer: Score | None = None, weave: tuple[Score, Score] | None = None) -> None:
+            singer: Score | None = None, weave: tuple[Score, Score] | None = None,
+            bound: tuple[Score, Score] | None = None) -> None:
     """One seed of one scenario: the trackers on the same reports (``forecasts`` False:
     NEES, restarts and losses only; ``singer`` None: the old filter and the IMM only;
-    ``weave``: (singer+weave, imm+weave) scores, which need ``singer`` and ``forecasts``)."""
+    ``weave``: (singer+weave, imm+weave) scores, which need ``singer`` and ``forecasts``;
+    ``bound``: (truth-cv, truth-ct) scores, which need ``forecasts``)."""
     spec = sc.target_source
     traj = TargetTrajectory(sc.target, sc.duration_s + max(HORIZONS_S) + 60.0)
     rng = np.random.default_rng(seed)
@@ -161,6 +198,7 @@ def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
     nees_sng: list[float] = []
     last_resets = 0
     last_restarts = 0
+    t_report: float | None = None  # the newest report that came through
     t_end = sc.duration_s
     for t_int in range(int(t_end) + 1):
         t = float(t_int)
@@ -169,6 +207,7 @@ def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
                 continue
             ox, oy = _own_xy(traj, t_fix, behind)
             fix = sensor.observe(t_fix, ox, oy)
+            t_report = t_fix
             _feed_old(f_old, fix, spec, ox, oy)
             meas = _measurement(fix, spec, noise, ox, oy)
             if f_imm.update(meas) and weave is not None:
@@ -242,6 +281,10 @@ def run_one(sc: Scenario, seed: int, old: Score, imm: Score,
             if weave is not None:
                 _weave_epoch(w_imm, weave[1], fc_i, _course(float(est.x[2]), float(est.x[3])),
                              future, in_drop)
+        if bound is not None and t_report is not None:
+            for b_score, turn in zip(bound, (False, True), strict=True):
+                _score_forecast(b_score, _truth_forecast(traj, t_report, t, max(HORIZONS_S),
+                                                         turn=turn), future, in_drop)
     old.nees.append(np.array(nees_old))
     imm.nees.append(np.array(nees_imm))
     if singer is not None:
@@ -317,19 +360,21 @@ def score3(name: str, seeds: int | Sequence[int],
 
 
 def score_all(name: str, seeds: int | Sequence[int], params: TrackerParams | None = None,
-              *, weave: bool = False
+              *, weave: bool = False, bound: tuple[Score, Score] | None = None
               ) -> tuple[Score, Score, Score, tuple[Score, Score] | None]:
-    """`score3`, and with ``weave`` the (singer+weave, imm+weave) scores as well."""
+    """`score3`, and with ``weave`` the (singer+weave, imm+weave) scores as well; with
+    ``bound``, (truth-cv, truth-ct) scores filled in too."""
     sc = load_scenario(name)
     old, singer, imm = Score(), Score(), Score()
     woven = (Score(), Score()) if weave else None
     for seed in (range(seeds) if isinstance(seeds, int) else seeds):
-        run_one(sc, seed, old, imm, params, singer=singer, weave=woven)
+        run_one(sc, seed, old, imm, params, singer=singer, weave=woven, bound=bound)
     return old, singer, imm, woven
 
 
 def _rows(name: str, old: Score, singer: Score, imm: Score, n_seeds: int,
-          woven: tuple[Score, Score] | None = None) -> list[str]:
+          woven: tuple[Score, Score] | None = None,
+          bound: tuple[Score, Score] | None = None) -> list[str]:
     lines = []
     for label, s in (("old", old), ("singer", singer), ("imm", imm)):
         mean, lo, hi, inside = s.nees_summary()
@@ -344,6 +389,12 @@ def _rows(name: str, old: Score, singer: Score, imm: Score, n_seeds: int,
                    f"{s.rms_clear():.1f}"]
             lines.append("  ".join(f"{c:>12}" for c in row))
         pairs += [("singer+weave", woven[0]), ("imm+weave", woven[1])]
+    if bound is not None:  # forecasts, not filters: no NEES, restarts or losses
+        for label, s in (("truth-cv", bound[0]), ("truth-ct", bound[1])):
+            row = [name, label, *(f"{s.rms(h):.1f}" for h in HORIZONS_S),
+                   f"{s.rms_clear():.1f}"]
+            lines.append("  ".join(f"{c:>12}" for c in row))
+        pairs += [("truth-cv", bound[0]), ("truth-ct", bound[1])]
     for label, s in pairs:
         lines.append(f"{'':>12}  10 s-ahead RMS {label}/old = {s.rms(10) / old.rms(10):.2f} "
                      f"(outside dropouts {s.rms_clear() / old.rms_clear():.2f})")
@@ -358,6 +409,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--scenario", action="append", default=None)
     p.add_argument("--weave", action="store_true",
                    help="also score each filter's forecast turned along its weave (mpc.weave)")
+    p.add_argument("--bound", action="store_true",
+                   help="also score forecasts from the true state at the newest report "
+                        "(truth-cv straight on, truth-ct with the true turn rate)")
     args = p.parse_args(argv)
     names = args.scenario or list(DEFAULT_SCENARIOS)
     head = ("scenario", "tracker", *(f"rms{h}s_m" for h in HORIZONS_S), "rms10s_clr",
@@ -370,8 +424,10 @@ def main(argv: Sequence[str] | None = None) -> int:
               "rms10s_clr: forecasts made outside dropouts")
         print("  ".join(f"{h:>12}" for h in head))
         for name in names:
-            old, singer, imm, woven = score_all(name, seeds, weave=args.weave)
-            print("\n".join(_rows(name, old, singer, imm, len(seeds), woven)), flush=True)
+            bound = (Score(), Score()) if args.bound else None
+            old, singer, imm, woven = score_all(name, seeds, weave=args.weave, bound=bound)
+            print("\n".join(_rows(name, old, singer, imm, len(seeds), woven, bound)),
+                  flush=True)
     return 0
 
 

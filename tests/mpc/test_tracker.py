@@ -203,3 +203,24 @@ def test_the_imm_track_reports_a_slowing_target_s_speed_rate() -> None:
     assert slowing is not None and steady is not None
     assert slowing.speed_rate_mps2 == pytest.approx(-0.05, abs=0.02)
     assert abs(steady.speed_rate_mps2) < 0.005
+
+
+def test_the_benchmarks_truth_forecasts_follow_the_true_path() -> None:
+    """bench_tracker --bound's yardsticks are exact where their assumption holds: truth-ct
+    (the true state and turn rate at the report) lands on the target inside a steady turn,
+    truth-cv (straight on) on a straight leg, and truth-cv misses the turn by its sagitta."""
+    from benchmarks.bench_tracker import _truth_forecast
+    from sitl.target import TargetTrajectory
+
+    sc = load_scenario("radar-sparse")  # a 2°/s turn at 7 m/s from 100 s to 145 s
+    traj = TargetTrajectory(sc.target, sc.duration_s)
+    ct = _truth_forecast(traj, 105.0, 110.0, 30, turn=True)
+    for k in (0, 10, 30):  # 110-140 s: still in the turn
+        truth = traj.state(110.0 + k)
+        assert math.hypot(ct.x_m[k] - truth.x_m, ct.y_m[k] - truth.y_m) < 0.5
+    cv = _truth_forecast(traj, 20.0, 25.0, 30, turn=False)
+    truth = traj.state(55.0)
+    assert math.hypot(cv.x_m[30] - truth.x_m, cv.y_m[30] - truth.y_m) < 0.5
+    cv_turn = _truth_forecast(traj, 105.0, 110.0, 30, turn=False)
+    truth = traj.state(140.0)
+    assert math.hypot(cv_turn.x_m[30] - truth.x_m, cv_turn.y_m[30] - truth.y_m) > 100.0
