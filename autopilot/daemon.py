@@ -71,10 +71,10 @@ def freeze_startup_heap() -> int:
     (``gc.freeze``); return how many it holds. For a process that runs one daemon.
 
     What is alive once the daemon is built is mostly the imported libraries' heap (numpy,
-    scipy, numba, pymavlink: about 140 000 objects), alive as long as the process. Left in
-    the collected generations, every full collection walks it, a pause of tens of
-    milliseconds inside the 1 Hz loop, and the interpreter walks it once more at exit (0.2 s
-    of a 600 s `autopilot sim`). Frozen, collections see only what the running daemon
+    scipy, numba, pymavlink: 90 000-140 000 objects), alive as long as the process. Left in
+    the collected generations, every full collection walks it, a pause of 80-90 ms on the
+    project's 2-core box inside the 1 Hz loop, and the interpreter walks it once more at
+    exit (0.2 s of a 600 s `autopilot sim`). Frozen, collections see only what the running daemon
     allocates; what becomes garbage later is collected as before. What is frozen stays for
     the process's lifetime, garbage among it included, so only a process's entry point
     calls this, once, when its daemon is built: not a library user, who may build many

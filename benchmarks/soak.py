@@ -45,8 +45,9 @@ def _rss_mb() -> float:
     return float("nan")
 
 
-def soak(hours: float, out_dir: Path) -> dict[str, Any]:
-    """Run the soak and return its report."""
+def soak(hours: float, out_dir: Path, *, freeze_heap: bool = False) -> dict[str, Any]:
+    """Run the soak and return its report (``freeze_heap``: as `autopilot sim` does in a
+    process of its own; not inside a test process, which would keep its heap)."""
     duration = hours * 3600.0
     sc = load_scenario("paper-sine")
     faults = []
@@ -68,7 +69,7 @@ def soak(hours: float, out_dir: Path) -> dict[str, Any]:
     args = argparse.Namespace(
         scenario=sc, controller="bompc", duration=duration, seed=None, realtime=False,
         speed=1.0, gcs=[], out=None, json=False, no_plots=True, gnss_protocol="nmea",
-        freeze_heap=True, param=[
+        freeze_heap=freeze_heap, param=[
             "FS_RESUME=1", "FS_ACT_ACT=0"], rotate_mb=0.05, step_listeners=[on_step])
     wall0 = time.perf_counter()
     with asyncio.Runner(loop_factory=VirtualTimeEventLoop) as runner:
@@ -102,7 +103,7 @@ def main() -> int:
     out_dir = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="soak-"))
     ystick = find_yardstick(args.yardstick)
     y0 = yardstick_ms(ystick)
-    report = soak(args.hours, out_dir)
+    report = soak(args.hours, out_dir, freeze_heap=True)
     y1 = yardstick_ms(ystick)
     if y0 is not None and y1 is not None:  # target (issue 14): 24 h in ≤ 10 min quiet-equivalent
         report["yardstick_ms"] = round((y0 + y1) / 2.0, 3)
