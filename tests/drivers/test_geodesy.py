@@ -12,21 +12,23 @@ from drivers.geodesy import TangentPlane
 
 ORIGINS = [(50.78, -1.30, 0.0), (35.0, 139.7, 10.0), (-33.9, 151.2, 0.0), (0.0, 0.0, 0.0),
            (70.1, -170.0, 5.0), (-89.9, 45.0, 0.0)]
+ULPS = 4
+"""How far, in units in the last place, a latitude or longitude may be from pymap3d's."""
 
 
 @pytest.mark.parametrize("origin", ORIGINS)
 def test_ned_to_geodetic_matches_pymap3d(origin: tuple[float, float, float]) -> None:
     rng = np.random.default_rng(7)
     plane = TangentPlane(*origin)
-    same = 0
     for n, e, d in rng.uniform((-20e3, -20e3, -50.0), (20e3, 20e3, 50.0), (300, 3)):
         ref = tuple(float(v) for v in pymap3d.ned2geodetic(n, e, d, *origin))
         got = plane.to_geodetic(float(n), float(e), float(d))
-        assert got[0] == pytest.approx(ref[0], abs=1e-12)
-        assert got[1] == pytest.approx(ref[1], abs=1e-12)
+        # The same formulas, to the last bits: pymap3d computes with numpy's functions, and
+        # numpy 2.4's arctan2 and hypot round differently from libm's (which drivers.geodesy
+        # uses) in the last bit for ~8% and ~1% of arguments; measured here, at most 2 ulp.
+        assert abs(got[0] - ref[0]) <= ULPS * math.ulp(ref[0])
+        assert abs(got[1] - ref[1]) <= ULPS * math.ulp(ref[1])
         assert got[2] == pytest.approx(ref[2], abs=1e-6)
-        same += got == ref
-    assert same >= 295  # the same bits, bar a rare last-bit difference
 
 
 @pytest.mark.parametrize("origin", ORIGINS)
