@@ -86,6 +86,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `autopilot` console script."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    # Called as the process's entry point (the console script, `python -m autopilot.cli`):
+    # the process is this command's alone, so a daemon it runs may freeze the heap
+    # (autopilot.daemon.freeze_startup_heap). Called with arguments, it is a library call
+    # inside someone else's process (a test), which must keep its heap collectable.
+    args.process_entry = argv is None
     handler: Handler = args.handler
     try:
         return handler(args)

@@ -77,8 +77,10 @@ def freeze_startup_heap() -> int:
     exit (0.2 s of a 600 s `autopilot sim`). Frozen, collections see only what the running daemon
     allocates; what becomes garbage later is collected as before. What is frozen stays for
     the process's lifetime, garbage among it included, so only a process's entry point
-    calls this, once, when its daemon is built: not a library user, who may build many
-    (tests, the campaign's evaluator engine).
+    calls this, once, when its daemon is built (`autopilot run` and `autopilot sim` started
+    as the process's command): not a library user, who may build many (tests, an in-process
+    `autopilot.cli.main([...])`). No collection is made first: at that point one finds about
+    a dozen unreachable objects and costs 30-90 ms (measured).
     """
     gc.freeze()
     return gc.get_freeze_count()
@@ -422,7 +424,8 @@ def main(args: argparse.Namespace) -> int:
     log_dir = Path(args.log_dir) if args.log_dir else None
     notifier = Notifier.from_env()
     daemon = Daemon(cfg, log_dir=log_dir, notifier=notifier, log_format=args.log_format)
-    freeze_startup_heap()
+    if getattr(args, "process_entry", False):
+        freeze_startup_heap()
     try:
         return asyncio.run(daemon.run())
     finally:

@@ -414,8 +414,10 @@ def main(args: argparse.Namespace) -> int:
     run_dir.mkdir(parents=True, exist_ok=True)
     factory = (lambda: ScaledTimeEventLoop(args.speed)) if args.realtime else \
         VirtualTimeEventLoop
-    one_run = argparse.Namespace(**{**vars(args), "freeze_heap": not getattr(
-        args, "in_suite", False)})  # a suite's runs share the process: nothing frozen
+    # The process's own command, one run: freeze the heap (not a suite's runs, which share
+    # the process, nor a call from inside another program).
+    one_run = argparse.Namespace(**{**vars(args), "freeze_heap": getattr(
+        args, "process_entry", False) and not getattr(args, "in_suite", False)})
     try:
         with asyncio.Runner(loop_factory=factory) as runner:
             out = runner.run(simulate(one_run, run_dir))

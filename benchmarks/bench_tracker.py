@@ -22,7 +22,10 @@ allow: ``truth-cv`` holds straight on from the target's true position and veloci
 time of the newest report that came through (a tracker with no noise and no lag, which
 knows of a turn only once it is in its reports), and ``truth-ct`` the same with the true
 turn rate at that time. Inside a dropout both coast from the last report before it; what
-separates them there is whether the turn was known before the target fell silent.
+separates them there is whether the turn was known before the target fell silent. They are
+scored at every epoch after the first report, a filter's rows only at epochs where it has a
+track (the old filter and the IMM have one at every scored epoch of radar-sparse and the
+zig-zag, so there their ratios to the yardsticks are over the same epochs).
 
 At every second from ``SKIP_S`` on it records the position error of the forecast 1, 5, 10
 and 30 s ahead against the truth, and the NEES of the position-velocity estimate (4 dof).

@@ -1,4 +1,5 @@
-"""`autopilot sim` freezes its start-up heap in a process of one run, and not in a suite.
+"""`autopilot sim` freezes its start-up heap in a process of one run, and not in a suite
+nor when called from inside another program.
 
 Frozen objects are never collected, so a process that runs many daemons one after another
 (a suite) must not freeze: each run's leftovers would stay for the process's lifetime. Each
@@ -15,13 +16,18 @@ from pathlib import Path
 _PROBE = textwrap.dedent("""
     import gc, sys
     from autopilot.cli import main
-    rc = main(sys.argv[1:])
+    if sys.argv[1] == "--in-process":  # a library call: the arguments given
+        rc = main(sys.argv[2:])
+    else:  # the process's entry point, as the console script calls it
+        sys.argv = ["autopilot", *sys.argv[1:]]
+        rc = main()
     print(rc, gc.get_freeze_count())
 """)
 
 
-def _run(tmp_path: Path, *args: str) -> tuple[int, int]:
-    out = subprocess.run([sys.executable, "-c", _PROBE, "sim", *args, "--duration", "3",
+def _run(tmp_path: Path, *args: str, in_process: bool = False) -> tuple[int, int]:
+    lead = ["--in-process"] if in_process else []
+    out = subprocess.run([sys.executable, "-c", _PROBE, *lead, "sim", *args, "--duration", "3",
                           "--no-plots", "--json", "--out", str(tmp_path / "run")],
                          capture_output=True, text=True, timeout=300, check=True)
     rc, frozen = out.stdout.split()[-2:]
@@ -36,5 +42,11 @@ def test_one_run_freezes_the_heap_built_before_the_loop(tmp_path: Path) -> None:
 
 def test_a_suite_freezes_nothing(tmp_path: Path) -> None:
     rc, frozen = _run(tmp_path, "--suite", "standard")
+    assert rc == 0
+    assert frozen == 0
+
+
+def test_a_call_from_inside_another_program_freezes_nothing(tmp_path: Path) -> None:
+    rc, frozen = _run(tmp_path, "--scenario", "paper-square", in_process=True)
     assert rc == 0
     assert frozen == 0
