@@ -260,10 +260,9 @@ class Navigator:
         self._partner = {"bow": stern, "stern": bow}
         # The configured bow − stern baseline (body frame), its length and bearing: fixed by
         # the (frozen) config, so worked out here rather than at every fix and velocity.
-        self._base_x_m = bow.ant_x_m - stern.ant_x_m
-        self._base_y_m = bow.ant_y_m - stern.ant_y_m
-        self._base_len_m = math.hypot(self._base_x_m, self._base_y_m)
-        self._base_bearing_rad = math.atan2(self._base_y_m, self._base_x_m)
+        base_x_m, base_y_m = bow.ant_x_m - stern.ant_x_m, bow.ant_y_m - stern.ant_y_m
+        self._base_len_m = math.hypot(base_x_m, base_y_m)
+        self._base_bearing_rad = math.atan2(base_y_m, base_x_m)
         # _epoch_complete's bounds: half the faster receiver's period, and each partner's.
         self._heading_source = gnss_cfg.heading_source
         self._cog_min_speed_mps = gnss_cfg.cog_min_speed_mps

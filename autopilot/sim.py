@@ -207,7 +207,7 @@ async def simulate(args: argparse.Namespace, run_dir: Path) -> dict[str, Any]:
                  if args.controller == "bompc" else {})  # bad overrides fail before any file
     world, daemon = _build(args, sc, run_dir)
     _set_parameters(daemon, sc, overrides, getattr(args, "param", None) or [])
-    if getattr(args, "freeze_heap", False):  # a process of one run: `autopilot sim`, the soak
+    if getattr(args, "process_entry", False):  # the process's own command, one run
         freeze_startup_heap()
     recorder = _StepRecorder(world)
     daemon.core.step_listeners.append(recorder.on_step)
@@ -398,7 +398,8 @@ def main(args: argparse.Namespace) -> int:
         worst = 0
         for name in names:
             one = argparse.Namespace(**{**vars(args), "suite": None, "scenario": name,
-                                        "out": str(base / Path(name).stem), "in_suite": True})
+                                        "out": str(base / Path(name).stem),
+                                        "process_entry": False})  # runs share the process
             worst = max(worst, main(one))
         return worst
 
@@ -414,13 +415,9 @@ def main(args: argparse.Namespace) -> int:
     run_dir.mkdir(parents=True, exist_ok=True)
     factory = (lambda: ScaledTimeEventLoop(args.speed)) if args.realtime else \
         VirtualTimeEventLoop
-    # The process's own command, one run: freeze the heap (not a suite's runs, which share
-    # the process, nor a call from inside another program).
-    one_run = argparse.Namespace(**{**vars(args), "freeze_heap": getattr(
-        args, "process_entry", False) and not getattr(args, "in_suite", False)})
     try:
         with asyncio.Runner(loop_factory=factory) as runner:
-            out = runner.run(simulate(one_run, run_dir))
+            out = runner.run(simulate(args, run_dir))
     except (ScenarioError, ConfigError, ValueError, FileNotFoundError) as exc:
         print(f"autopilot sim: {exc}", file=sys.stderr)
         return 2

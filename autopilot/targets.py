@@ -210,6 +210,12 @@ class TargetTracker:
             self.accepted += 1
         return ok
 
+    def needs_own_position(self, obs: TargetObservation) -> bool:
+        """True if `update` uses own ship's position for ``obs``: a radar's range and
+        bearing are from own ship, and a radar's TLL takes its polar error from the range
+        (mpc.tracker.TargetFeed.measurement); an AIS or MAVLink position needs none."""
+        return obs.range_m is not None or obs.bearing_rad is not None or self.source == "radar"
+
     @staticmethod
     def _usable(obs: TargetObservation, own_xy: tuple[float, float] | None,
                 to_ned: ToNed | None) -> bool:

@@ -212,12 +212,9 @@ class VehicleCore:
 
     def on_target_observation(self, obs: TargetObservation) -> None:
         """An AIS, radar or MAVLink observation of a contact."""
-        # Own ship's position places a radar's report (range and bearing from own ship, or
-        # a TLL's polar error); an AIS or MAVLink position needs none, so no navigation
-        # solution is made for it (5 Hz of MAVLink reports each made one).
-        needs_own = (obs.range_m is not None or obs.bearing_rad is not None
-                     or self.tracker.source == "radar")
-        own = self._own_now(obs.t) if needs_own else None
+        # No navigation solution for a report that needs no own-ship position (an AIS or
+        # MAVLink one: 5 Hz of MAVLink reports each made one).
+        own = self._own_now(obs.t) if self.tracker.needs_own_position(obs) else None
         own_xy = (own.x_m, own.y_m) if own is not None else None
         self.tracker.update(obs, own_xy, self.nav.geodetic_to_ned)
 

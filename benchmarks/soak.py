@@ -69,7 +69,7 @@ def soak(hours: float, out_dir: Path, *, freeze_heap: bool = False) -> dict[str,
     args = argparse.Namespace(
         scenario=sc, controller="bompc", duration=duration, seed=None, realtime=False,
         speed=1.0, gcs=[], out=None, json=False, no_plots=True, gnss_protocol="nmea",
-        freeze_heap=freeze_heap, param=[
+        process_entry=freeze_heap, param=[
             "FS_RESUME=1", "FS_ACT_ACT=0"], rotate_mb=0.05, step_listeners=[on_step])
     wall0 = time.perf_counter()
     with asyncio.Runner(loop_factory=VirtualTimeEventLoop) as runner:
