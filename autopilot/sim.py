@@ -265,8 +265,10 @@ def _set_parameters(daemon: Daemon, sc: Any, overrides: dict[str, Any],
             raise ValueError(f"scenario [sensors.target] target_timeout_s: {why}")
     for key, value in overrides.items():
         name = _PARAM_OF_OVERRIDE.get(key)
-        if name is not None:
-            daemon.params.set(name, value)
+        if name is not None:  # a flag (true/false in the file) is its parameter's 1/0
+            ok, why = daemon.params.set(name, int(value) if isinstance(value, bool) else value)
+            if not ok:
+                raise ValueError(f"scenario [controller.bompc] {key}: {why}")
     for item in params:
         name, _, value = item.partition("=")
         ok, why = daemon.params.set(name.strip(), _number(value))
