@@ -203,8 +203,7 @@ async def simulate(args: argparse.Namespace, run_dir: Path) -> dict[str, Any]:
 
     sc = args.scenario if not isinstance(args.scenario, str) else load_scenario(args.scenario)
     sc = with_overrides(sc, seed=args.seed, duration_s=args.duration)
-    overrides = (coerce_fields(BompcParams, sc.overrides_for("bompc"))
-                 if args.controller == "bompc" else {})  # bad overrides fail before any file
+    overrides = _controller_overrides(sc, args.controller)  # bad ones fail before any file
     world, daemon = _build(args, sc, run_dir)
     _set_parameters(daemon, sc, overrides, getattr(args, "param", None) or [])
     if getattr(args, "process_entry", False):  # the process's own command, one run
@@ -220,6 +219,19 @@ async def simulate(args: argparse.Namespace, run_dir: Path) -> dict[str, Any]:
     result = world.result(args.controller, step_ms=recorder.step_ms, held_steps=recorder.held)
     return {"scenario": sc, "result": result, "rc": rc, "wall_s": wall_s,
             "follow_t_s": operator.follow_t_s, "world": world, "daemon": daemon}
+
+
+def _controller_overrides(sc: Any, controller: str) -> dict[str, Any]:
+    """The scenario's [controller.<name>] settings for the controller run, typed."""
+    if controller == "bompc":
+        return coerce_fields(BompcParams, sc.overrides_for("bompc"))
+    from mpc.pid import PidGains
+
+    given = sc.overrides_for("pid")
+    if "dt_s" in given:
+        raise ValueError(f"scenario {sc.source}: [controller.pid] dt_s: the daemon's PID "
+                         "runs at the control period (control_period_s)")
+    return coerce_fields(PidGains, given)
 
 
 def _build(args: argparse.Namespace, sc: Any, run_dir: Path) -> tuple[Any, Daemon]:

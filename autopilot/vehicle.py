@@ -102,7 +102,8 @@ class VehicleCore:
         self.speed_limit_mps = math.inf
         """DO_CHANGE_SPEED's cap below SPD_MAX (none until one is given)."""
         self._overrides = dict(controller_overrides or {})
-        """BompcParams fields that are not parameters (a scenario's [controller.bompc])."""
+        """Controller settings that are not parameters (a scenario's [controller.<name>]):
+        BompcParams fields for BOMPC, PidGains fields for the PID."""
         self.step_listeners: list[Callable[[StepReport], None]] = []
         self.controller: Controller = build_controller(
             cfg.control.controller, vessel, self._zone(), self._guidance(),
@@ -158,7 +159,7 @@ class VehicleCore:
     def _controller_fields(self) -> dict[str, Any]:
         """The fields `mpc.controllers.build_controller` sets on the configured controller."""
         if self.cfg.control.controller == "pid":
-            return {"dt_s": self.cfg.control.period_s}
+            return {"dt_s": self.cfg.control.period_s, **self._overrides}
         params = self._bompc_params()
         return {f.name: getattr(params, f.name) for f in fields(params)}
 
@@ -339,10 +340,19 @@ class VehicleCore:
         return True, ""
 
     def set_controller_overrides(self, overrides: dict[str, Any]) -> None:
-        """Controller settings no parameter declares (a scenario's, in `autopilot sim`): they
-        sit under the MPC_* parameters and take effect at the next controller step."""
+        """Controller settings no parameter declares (a scenario's, in `autopilot sim`).
+        BOMPC's sit under the MPC_* parameters and take effect at the next controller step;
+        the PID takes its gains when it is built, so it is built anew with them."""
         self._overrides.update(overrides)
         self._params_dirty = True
+        if not isinstance(self.controller, Bompc):
+            follow = self._modes[ModeNumber.FOLLOW]
+            self.controller = build_controller(
+                self.cfg.control.controller, self.vessel, self._zone(), self._guidance(),
+                **self._controller_fields())
+            self._modes[ModeNumber.FOLLOW] = FollowMode(self.controller)
+            if self.mode is follow:
+                self.mode = self._modes[ModeNumber.FOLLOW]
 
     def keep_controller_params(self) -> None:
         """Take the controller's params as they stand as current: the next step does not

@@ -80,6 +80,10 @@ class ParameterSpace:
     samples: int = 0
     seed: int = 0
 
+    def paths(self) -> list[str]:
+        """The dotted paths the overrides set."""
+        return [p for p, _ in self.values] + [r[0] for r in self.ranges]
+
     def sets(self) -> list[dict[str, Any]]:
         """The parameter sets, in a fixed order (one empty set when there is nothing)."""
         if self.sampling == "grid":
@@ -247,12 +251,35 @@ def parse_spec(data: Mapping[str, Any], src: str = "<spec>") -> CampaignSpec:
     name = data.get("name", Path(src).stem)
     if not isinstance(name, str):
         raise _fail(src, "name", f"expected a string, got {name!r}")
+    parameters = _parameters(src, data.get("parameters", {}))
+    for path in parameters.paths():
+        _check_controller_path(src, path, controllers)
     return CampaignSpec(
         name=name, scenarios=tuple(dict.fromkeys(scenarios)),
         seeds=_seeds(src, data.get("seeds", [1])), controllers=tuple(controllers),
         engine=engine, duration_s=None if duration is None else float(duration),
-        parameters=_parameters(src, data.get("parameters", {})), source=src,
+        parameters=parameters, source=src,
     )
+
+
+def _check_controller_path(src: str, path: str, controllers: Sequence[str]) -> None:
+    """A ``controller.X.FIELD`` override names a controller the campaign runs and one of its
+    settings: otherwise it would reach no cell, and the grid would quietly shrink."""
+    from mpc.controllers import CONTROLLER_NAMES, setting_names
+
+    parts = path.split(".")
+    if parts[0] != "controller":
+        return
+    where = f"parameters.{path}"
+    if len(parts) != 3:
+        raise _fail(src, where, "expected controller.NAME.SETTING")
+    if parts[1] not in CONTROLLER_NAMES:
+        raise _fail(src, where, f"unknown controller (known: {', '.join(CONTROLLER_NAMES)})")
+    if parts[1] not in controllers:
+        raise _fail(src, where, f"reaches no cell: the controllers run are "
+                                f"{', '.join(controllers)}")
+    if parts[2] not in setting_names(parts[1]):
+        raise _fail(src, where, f"controller {parts[1]!r} has no such setting")
 
 
 def _near_spec(src: str, ref: str) -> str:

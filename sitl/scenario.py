@@ -18,6 +18,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from mpc.controllers import CONTROLLER_NAMES, setting_names
 from mpc.guidance import GuidanceParams, Zone
 from mpc.types import TRACKERS
 
@@ -604,11 +605,20 @@ def _guidance(t: _Table) -> GuidanceParams:
 
 
 def _controllers(t: _Table) -> tuple[tuple[str, tuple[tuple[str, Any], ...]], ...]:
+    """Each [controller.<name>] table: a known controller, and only settings it has (a typo
+    would otherwise leave the run on the default without a word)."""
     out = []
     for name in t.data:
+        if name not in CONTROLLER_NAMES:
+            raise t.fail(name, f"unknown controller (known: {', '.join(CONTROLLER_NAMES)})")
         sub = t.table(name)
+        known = setting_names(name)
         items = []
         for key, value in sub.data.items():
+            if key not in known:
+                close = difflib.get_close_matches(key, sorted(known), n=1, cutoff=0.75)
+                hint = f" (did you mean {close[0]!r}?)" if close else ""
+                raise sub.fail(key, f"controller {name!r} has no such setting{hint}")
             if isinstance(value, bool):
                 items.append((key, value))
             elif isinstance(value, int | float):

@@ -100,6 +100,17 @@ def test_the_spec_expands_into_deterministic_cells_with_pid_cells_shared() -> No
     ({"scenarios": ["paper-sine"], "parameters": {"sampling": "lhs", "samples": 3,
                                                   "ranges": {"a.b": [2, 1]}}},
      "parameters.ranges.a.b: expected [low, high] with low < high"),
+    # An override no cell takes would quietly shrink the grid to one set.
+    ({"scenarios": ["paper-sine"], "parameters": {"values": {"controller.bompcc.q1": [1, 2]}}},
+     "parameters.controller.bompcc.q1: unknown controller .known: bompc, pid."),
+    ({"scenarios": ["paper-sine"], "controllers": ["bompc"],
+      "parameters": {"values": {"controller.pid.speed_speedup": [2, 3]}}},
+     "parameters.controller.pid.speed_speedup: reaches no cell: the controllers run are bompc"),
+    ({"scenarios": ["paper-sine"], "parameters": {"values": {"controller.bompc.q11": [1, 2]}}},
+     "parameters.controller.bompc.q11: controller 'bompc' has no such setting"),
+    ({"scenarios": ["paper-sine"], "parameters": {"sampling": "lhs", "samples": 3,
+                                                  "ranges": {"controller.bompc": [1, 2]}}},
+     "parameters.controller.bompc: expected controller.NAME.SETTING"),
 ])
 def test_bad_specs_are_one_line_errors_naming_the_key(data: dict, message: str) -> None:
     with pytest.raises(CampaignError, match=message.replace("[", r"\[").replace("]", r"\]")) as e:

@@ -129,9 +129,10 @@ SCENARIO_RELATED = {
 """Cross-key rules of sitl/scenario.py: faults and snapshots lie within the run, the control
 period is a multiple of dt_s, d2 < d1, a track kind needs its own table, a leg kind its own
 keys, perturbed fields must exist in the vessels named."""
-PERMISSIVE = ("controller.", "faults[*].params")
-"""Tables whose keys the parser does not know: controller overrides are checked when the
-controller is built (one-line ValueError there), fault params by the fault injector."""
+PERMISSIVE = ("faults[*].params",)
+"""Tables whose keys the parser does not know: fault params are checked by the fault
+injector. (A [controller.<name>] table is checked on reading: known controller, known
+settings.)"""
 
 
 def _scenario_key(src: str, message: str) -> str:
