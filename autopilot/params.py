@@ -92,7 +92,8 @@ class ParamSpec:
         else:
             value = float(value)
         if not self.min <= value <= self.max:
-            return None, f"{self.name}: {value:g} outside [{self.min:g}, {self.max:g}] {self.unit}"
+            return None, (f"{self.name}: {value:g} outside [{self.min:g}, {self.max:g}] "
+                          f"{self.unit}").rstrip()
         return value, ""
 
     def fields(self, consumer: str) -> list[str]:

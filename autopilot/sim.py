@@ -280,7 +280,7 @@ def _set_parameters(daemon: Daemon, sc: Any, overrides: dict[str, Any],
         if name is not None:  # a flag (true/false in the file) is its parameter's 1/0
             ok, why = daemon.params.set(name, int(value) if isinstance(value, bool) else value)
             if not ok:
-                raise ValueError(f"scenario [controller.bompc] {key}: {why}")
+                raise ValueError(f"scenario {sc.source}: [controller.bompc] {key}: {why}")
     for item in params:
         name, _, value = item.partition("=")
         ok, why = daemon.params.set(name.strip(), _number(value))

@@ -345,7 +345,7 @@ class VehicleCore:
         the PID takes its gains when it is built, so it is built anew with them."""
         self._overrides.update(overrides)
         self._params_dirty = True
-        if not isinstance(self.controller, Bompc):
+        if overrides and not isinstance(self.controller, Bompc):
             follow = self._modes[ModeNumber.FOLLOW]
             self.controller = build_controller(
                 self.cfg.control.controller, self.vessel, self._zone(), self._guidance(),
