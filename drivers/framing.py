@@ -15,7 +15,9 @@ Framing rules (the decoding itself belongs to pynmea2 / pyais / pyubx2):
 
 from __future__ import annotations
 
+import functools
 import math
+import operator
 import re
 from collections.abc import Callable
 from typing import Generic, TypeVar
@@ -205,11 +207,30 @@ class StreamDecoder(DecoderCounters, Generic[M]):
         return frames
 
 
+_HEX = frozenset("0123456789ABCDEFabcdef")
+
+
+def nmea_checksum(body: bytes) -> int:
+    """NMEA 0183's checksum: the XOR of every byte between the start character and '*'
+    (as pynmea2's, over bytes rather than characters: half the time per sentence)."""
+    return functools.reduce(operator.xor, body, 0)
+
+
 def parse_nmea(line: str) -> pynmea2.NMEASentence:
-    """Parse one checksummed NMEA sentence with pynmea2, mapping its errors to ours."""
+    """Parse one checksummed NMEA sentence with pynmea2, mapping its errors to ours.
+
+    The usual form, ``$...*hh`` with one '*' and a checksum that matches, is parsed by
+    pynmea2 without the checksum it has just been checked against; every other line goes to
+    pynmea2 whole, so a sentence is refused for what pynmea2 finds wrong first.
+    """
     if "*" not in line:
         raise DecodeError(f"no checksum: {line!r}")
+    star = len(line) - 3
     try:
+        if (star > 0 and line[0] == "$" and line.find("*") == star
+                and line[star + 1] in _HEX and line[star + 2] in _HEX
+                and int(line[star + 1:], 16) == nmea_checksum(line[1:star].encode("ascii"))):
+            return pynmea2.parse(line[:star])
         return pynmea2.parse(line, check=True)
     except pynmea2.ChecksumError as exc:
         raise ChecksumError(str(exc)) from exc
@@ -240,5 +261,7 @@ def as_int(value: object, name: str) -> int:
 
 
 def render_nmea(sentence: pynmea2.NMEASentence) -> bytes:
-    """Render a pynmea2 sentence as checksummed ``$...*hh\\r\\n`` bytes."""
-    return sentence.render(checksum=True, dollar=True, newline=True).encode("ascii")
+    """Render a pynmea2 sentence as checksummed ``$...*hh\\r\\n`` bytes (pynmea2's
+    ``render(checksum=True, dollar=True, newline=True)``, its checksum by `nmea_checksum`)."""
+    body = sentence.render(checksum=False, dollar=False).encode("ascii")
+    return b"$%s*%02X\r\n" % (body, nmea_checksum(body))

@@ -171,14 +171,15 @@ class TargetFilter:
             return False
         x, p = self._predict(dt)
         std = self.params.pos_std_m if pos_std_m is None else pos_std_m
-        h_rows = [0, 1] if vel is None else [0, 1, 2, 3]
+        # H takes the first m states (position, and velocity when given): H x, H P Hᵀ and
+        # H P are those rows and columns of x and P, K H is K in the first m columns, and
+        # K R Kᵀ with R diagonal is (K scaled by R's diagonal) Kᵀ.
+        m = 2 if vel is None else 4
         z = np.array([x_m, y_m] if vel is None else [x_m, y_m, vel[0], vel[1]])
-        r_diag = [std**2] * 2 + ([self.params.vel_std_mps**2] * 2 if vel is not None else [])
-        r = np.diag(r_diag)
-        h = np.zeros((len(h_rows), 6))
-        h[np.arange(len(h_rows)), h_rows] = 1.0
-        innov = z - h @ x
-        s = h @ p @ h.T + r
+        r_diag = np.array([std**2] * 2 + ([self.params.vel_std_mps**2] * 2
+                                          if vel is not None else []))
+        innov = z - x[:m]
+        s = p[:m, :m] + np.diag(r_diag)
         d2 = float(innov[:2] @ np.linalg.solve(s[:2, :2], innov[:2]))
         if d2 > _CHI2_2DOF_999:
             self._misses += 1
@@ -196,10 +197,11 @@ class TargetFilter:
                 return True
             return False
         self._misses = 0
-        k = np.linalg.solve(s, h @ p).T
+        k = np.linalg.solve(s, p[:m]).T
         self._x = x + k @ innov
-        i_kh = np.eye(6) - k @ h
-        self._p = i_kh @ p @ i_kh.T + k @ r @ k.T  # Joseph form
+        i_kh = np.eye(6)
+        i_kh[:, :m] -= k
+        self._p = i_kh @ p @ i_kh.T + (k * r_diag) @ k.T  # Joseph form
         self._t = t_s
         return True
 

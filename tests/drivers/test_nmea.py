@@ -352,3 +352,79 @@ def test_field_reader_reads_what_pynmea2_attribute_access_reads(line: str) -> No
     want = [getattr(sentence, n) for n in names]
     assert [type(v) for v in got] == [type(v) for v in want]
     assert [repr(v) for v in got] == [repr(v) for v in want]
+
+
+# ---- the checksum checked before pynmea2 parses (drivers.framing.parse_nmea) ------------
+
+
+def _xor(body: str) -> int:
+    """NMEA 0183's checksum of a sentence body, written out."""
+    out = 0
+    for ch in body:
+        out ^= ord(ch)
+    return out
+
+
+def _pynmea2_alone(line: str) -> tuple[str, object]:
+    """What pynmea2 itself makes of a line with check=True: the sentence's class and data,
+    or which of our error classes its error maps to (parse_nmea's mapping)."""
+    import pynmea2
+
+    from drivers.errors import ChecksumError, DecodeError, UnsupportedMessageError
+
+    try:
+        s = pynmea2.parse(line, check=True)
+    except pynmea2.ChecksumError:
+        return "error", ChecksumError
+    except pynmea2.SentenceTypeError:
+        return "error", UnsupportedMessageError
+    except pynmea2.ParseError:
+        return "error", DecodeError
+    return type(s).__name__, list(s.data)
+
+
+def _ours(line: str) -> tuple[str, object]:
+    from drivers.errors import DecodeError
+    from drivers.framing import parse_nmea
+
+    try:
+        s = parse_nmea(line)
+    except DecodeError as exc:  # ChecksumError and UnsupportedMessageError are DecodeErrors
+        return "error", type(exc)
+    return type(s).__name__, list(s.data)
+
+
+_GGA = "GNGGA,120000.00,5000.1234567,N,00100.7654321,E,4,12,0.70,1.234,M,0.000,M,,"
+
+
+@pytest.mark.parametrize("line", [
+    f"${_GGA}*{_xor(_GGA):02X}",                 # the usual form
+    f"${_GGA}*{_xor(_GGA):02x}",                 # lower-case hex
+    f"${_GGA}*{_xor(_GGA) ^ 1:02X}",             # a wrong checksum
+    f"{_GGA}*{_xor(_GGA):02X}",                  # no '$'
+    f"${_GGA}*{_xor(_GGA):02X} ",                # trailing blank
+    f"${_GGA}**{_xor(_GGA):02X}",                # two '*'
+    f"${_GGA}*G1",                               # not hex
+    f"$GNXYZ,1,2*{_xor('GNXYZ,1,2'):02X}",       # a type pynmea2 does not know
+])
+def test_checksum_first_parse_is_pynmea2s(line: str) -> None:
+    """The fast path gives pynmea2's own result, sentence or error, on every form."""
+    assert _ours(line) == _pynmea2_alone(line)
+
+
+@given(st.text(alphabet="$*,.0123456789ABCDEFGNPRMCVTSHabcdef ", min_size=1, max_size=60)
+       .filter(lambda s: "*" in s))
+def test_property_checksum_first_parse_is_pynmea2s(line: str) -> None:
+    """Random lines with a '*': the same sentence or the same error as pynmea2 alone."""
+    assert _ours(line) == _pynmea2_alone(line)
+
+
+@given(st.sampled_from(["GNGGA,", "GPRMC,", "GNVTG,", "GNGST,", "GNHDT,", "GNXYZ,", "G"]),
+       st.text(alphabet=",.0123456789NSEWAVMKT-", max_size=60), st.booleans(),
+       st.sampled_from(["{:02X}", "{:02x}"]))
+def test_property_checksummed_sentences_parse_as_pynmea2s(head: str, rest: str, right: bool,
+                                                          fmt: str) -> None:
+    """``$...*hh`` sentences, right or wrong checksum: the same as pynmea2 alone."""
+    body = head + rest
+    line = f"${body}*{fmt.format(_xor(body) if right else _xor(body) ^ 0x5A)}"
+    assert _ours(line) == _pynmea2_alone(line)
