@@ -12,7 +12,7 @@ import dataclasses
 import difflib
 import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -336,9 +336,13 @@ class _Table:
         """Raise for the first key present but never read (a typo or an unsupported key)."""
         for key in self.data:
             if key not in self.used:
-                close = difflib.get_close_matches(key, sorted(self.used), n=1, cutoff=0.75)
-                hint = f" (did you mean {close[0]!r}?)" if close else ""
-                raise self.fail(key, f"unknown key{hint}")
+                raise self.fail(key, f"unknown key{_did_you_mean(key, self.used)}")
+
+
+def _did_you_mean(key: str, names: Iterable[str]) -> str:
+    """`` (did you mean 'x'?)`` for the closest of ``names`` to a key not among them, or ''."""
+    close = difflib.get_close_matches(key, sorted(names), n=1, cutoff=0.75)
+    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 # --------------------------------------------------------------------------------------
@@ -616,9 +620,8 @@ def _controllers(t: _Table) -> tuple[tuple[str, tuple[tuple[str, Any], ...]], ..
         items = []
         for key, value in sub.data.items():
             if key not in known:
-                close = difflib.get_close_matches(key, sorted(known), n=1, cutoff=0.75)
-                hint = f" (did you mean {close[0]!r}?)" if close else ""
-                raise sub.fail(key, f"controller {name!r} has no such setting{hint}")
+                raise sub.fail(key, f"controller {name!r} has no such setting"
+                                    f"{_did_you_mean(key, known)}")
             if isinstance(value, bool):
                 items.append((key, value))
             elif isinstance(value, int | float):
