@@ -93,6 +93,16 @@ class BoardNode(IntEnum):
     BOARD = 1
 
 
+_isfinite = math.isfinite
+
+
+# The messages made at the sensors' and the board's rates (GNSS fixes, setpoints, feedback)
+# test every field in one expression first, the usual case of a valid message; only when
+# that fails (or meets a type it cannot compare) do the per-field checks run, in order, and
+# say which field is wrong. The one test only ever accepts what the checks accept
+# (tests/drivers/test_messages.py holds each class's two paths to the same verdict).
+
+
 def _check_t(t: float) -> None:
     """Reject a non-finite timestamp."""
     if not math.isfinite(t):
@@ -164,7 +174,23 @@ class GnssPosition:
     """Vertical accuracy estimate (NAV-PVT vAcc); None where the protocol has none (GGA)."""
 
     def __post_init__(self) -> None:
-        """Validate ranges."""
+        """Validate ranges (all at once, then field by field if that fails)."""
+        try:
+            if (_isfinite(self.t) and type(self.receiver) is str and self.receiver
+                    and -90.0 <= self.lat_deg <= 90.0 and -180.0 <= self.lon_deg <= 180.0
+                    and -1.0e4 <= self.alt_m <= 1.0e5 and type(self.quality) is FixQuality
+                    and 0 <= self.num_sats <= 255
+                    and (self.hdop is None or 0.0 <= self.hdop <= 100.0)
+                    and (self.fix_time_s is None or 0.0 <= self.fix_time_s <= 86401.0)
+                    and (self.h_acc_m is None or 0.0 <= self.h_acc_m <= 1.0e7)
+                    and (self.v_acc_m is None or 0.0 <= self.v_acc_m <= 1.0e7)):
+                return
+        except TypeError:
+            pass
+        self._check()
+
+    def _check(self) -> None:
+        """Each field in turn: raise `InvalidValueError` naming the first that is wrong."""
         _check_t(self.t)
         _check_name("receiver", self.receiver)
         _check_range("lat_deg", self.lat_deg, -90.0, 90.0)
@@ -196,7 +222,23 @@ class GnssVelocity:
     """Speed accuracy estimate (NAV-PVT sAcc); None where the protocol has none."""
 
     def __post_init__(self) -> None:
-        """Validate ranges."""
+        """Validate ranges (all at once, then field by field if that fails)."""
+        try:
+            if (_isfinite(self.t) and type(self.receiver) is str and self.receiver
+                    and 0.0 <= self.sog_mps <= SPEED_MAX_MPS
+                    and (self.cog_rad is None or 0.0 <= self.cog_rad < TWO_PI)
+                    and (self.vel_n_mps is None
+                         or -SPEED_MAX_MPS <= self.vel_n_mps <= SPEED_MAX_MPS)
+                    and (self.vel_e_mps is None
+                         or -SPEED_MAX_MPS <= self.vel_e_mps <= SPEED_MAX_MPS)
+                    and (self.speed_acc_mps is None or 0.0 <= self.speed_acc_mps <= 1.0e5)):
+                return
+        except TypeError:
+            pass
+        self._check()
+
+    def _check(self) -> None:
+        """Each field in turn: raise `InvalidValueError` naming the first that is wrong."""
         _check_t(self.t)
         _check_name("receiver", self.receiver)
         _check_range("sog_mps", self.sog_mps, 0.0, SPEED_MAX_MPS)
@@ -249,7 +291,18 @@ class GnssAccuracy:
     std_alt_m: float
 
     def __post_init__(self) -> None:
-        """Validate ranges."""
+        """Validate ranges (all at once, then field by field if that fails)."""
+        try:
+            if (_isfinite(self.t) and type(self.receiver) is str and self.receiver
+                    and 0.0 <= self.std_north_m <= 1.0e5 and 0.0 <= self.std_east_m <= 1.0e5
+                    and 0.0 <= self.std_alt_m <= 1.0e5):
+                return
+        except TypeError:
+            pass
+        self._check()
+
+    def _check(self) -> None:
+        """Each field in turn: raise `InvalidValueError` naming the first that is wrong."""
         _check_t(self.t)
         _check_name("receiver", self.receiver)
         _check_range("std_north_m", self.std_north_m, 0.0, 1.0e5)
@@ -318,7 +371,18 @@ class ActuatorSetpoint:
     """Wire sequence number (0-255) when decoded from a frame; 0 when made by the host."""
 
     def __post_init__(self) -> None:
-        """Validate ranges."""
+        """Validate ranges (all at once, then field by field if that fails)."""
+        try:
+            if (_isfinite(self.t) and -N_MAX_RPS <= self.n_rps <= N_MAX_RPS
+                    and -RUDDER_MAX_RAD <= self.rudder_rad <= RUDDER_MAX_RAD
+                    and 0 <= self.seq <= 255):
+                return
+        except TypeError:
+            pass
+        self._check()
+
+    def _check(self) -> None:
+        """Each field in turn: raise `InvalidValueError` naming the first that is wrong."""
         _check_t(self.t)
         _check_range("n_rps", self.n_rps, -N_MAX_RPS, N_MAX_RPS)
         _check_range("rudder_rad", self.rudder_rad, -RUDDER_MAX_RAD, RUDDER_MAX_RAD)
@@ -344,7 +408,19 @@ class ActuatorFeedback:
     """Sequence number of the last valid SETPOINT the board accepted."""
 
     def __post_init__(self) -> None:
-        """Validate ranges."""
+        """Validate ranges (all at once, then field by field if that fails)."""
+        try:
+            if (_isfinite(self.t) and -N_MAX_RPS <= self.n_rps <= N_MAX_RPS
+                    and -RUDDER_MAX_RAD <= self.rudder_rad <= RUDDER_MAX_RAD
+                    and 0.0 <= self.supply_v <= 65.535 and 0 <= int(self.faults) <= 0xFFFF
+                    and 0 <= self.setpoint_seq <= 255):
+                return
+        except (TypeError, ValueError):
+            pass
+        self._check()
+
+    def _check(self) -> None:
+        """Each field in turn: raise `InvalidValueError` naming the first that is wrong."""
         _check_t(self.t)
         _check_range("n_rps", self.n_rps, -N_MAX_RPS, N_MAX_RPS)
         _check_range("rudder_rad", self.rudder_rad, -RUDDER_MAX_RAD, RUDDER_MAX_RAD)

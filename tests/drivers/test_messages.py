@@ -6,10 +6,15 @@ import dataclasses
 import math
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
 from drivers.errors import DecodeError, InvalidValueError
 from drivers.messages import (
+    N_MAX_RPS,
+    RUDDER_MAX_RAD,
+    SPEED_MAX_MPS,
     TWO_PI,
     ActuatorFault,
     ActuatorFeedback,
@@ -147,3 +152,96 @@ def test_angle_helpers() -> None:
     assert wrap_2pi(-1e-18) < TWO_PI
     assert wrap_2pi(-math.pi / 2) == pytest.approx(1.5 * math.pi)
     assert deg_0_360(math.radians(359.9999), 2) == 0.0
+
+
+# ---- the one-expression test and the per-field checks give one verdict ------------------
+
+# Every bound the checks use, each side of it and on it: a one-expression test that let
+# through one ulp more than its check would be caught here.
+_BOUNDS = [0.0, 90.0, 180.0, 1.0e4, 1.0e5, 100.0, 86401.0, 1.0e7, SPEED_MAX_MPS, N_MAX_RPS,
+           RUDDER_MAX_RAD, 65.535, 255.0, 0xFFFF, TWO_PI]
+_EDGES = sorted({v for b in _BOUNDS for v in (b, -b, math.nextafter(b, math.inf),
+                                              math.nextafter(b, -math.inf),
+                                              math.nextafter(-b, -math.inf))})
+_NUMBER = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.floats(min_value=-400.0, max_value=400.0),
+    st.sampled_from(_EDGES),
+    st.sampled_from([256, -1, 0xFFFF, 0x10000]),
+    st.integers(min_value=-(2**70), max_value=2**70),
+    st.just(10**400),  # too big for a float: math.isfinite raises OverflowError
+    st.none(),
+    st.sampled_from(["", "1", "bow", b"1", True]),
+)
+_VALID: dict[type, dict[str, object]] = {
+    GnssPosition: dict(t=1.0, receiver="bow", lat_deg=50.0, lon_deg=-1.0, alt_m=10.0,
+                       quality=FixQuality.RTK_FIXED, num_sats=12, hdop=0.8, fix_time_s=3600.0,
+                       h_acc_m=0.02, v_acc_m=0.04),
+    GnssVelocity: dict(t=1.0, receiver="bow", sog_mps=5.0, cog_rad=1.0, vel_n_mps=3.0,
+                       vel_e_mps=4.0, speed_acc_mps=0.05),
+    GnssAccuracy: dict(t=1.0, receiver="bow", std_north_m=0.02, std_east_m=0.03,
+                       std_alt_m=0.05),
+    ActuatorSetpoint: dict(t=1.0, n_rps=2.0, rudder_rad=-0.1, armed=True, seq=7),
+    ActuatorFeedback: dict(t=1.0, n_rps=2.0, rudder_rad=-0.1, supply_v=24.0,
+                           faults=ActuatorFault(0), armed=True, watchdog_tripped=False,
+                           setpoint_seq=7),
+}
+_WILD: dict[str, st.SearchStrategy[object]] = {
+    "receiver": st.sampled_from(["bow", "", None, 3, b"bow"]),
+    "quality": st.sampled_from([FixQuality.RTK_FIXED, FixQuality.NONE, 4, None, "4"]),
+    "faults": st.one_of(st.sampled_from([ActuatorFault(0), ActuatorFault.ESTOP, 0x1FFFF, -1,
+                                         "x", None]), _NUMBER),
+    "armed": st.booleans(),
+    "watchdog_tripped": st.booleans(),
+}
+
+
+def _verdict(call: object) -> tuple[str, str]:
+    """('ok', '') or the exception's type and text."""
+    try:
+        call()  # type: ignore[operator]
+    except Exception as exc:
+        return type(exc).__name__, str(exc)
+    return "ok", ""
+
+
+def _checks_alone(cls: type, values: dict[str, object]) -> tuple[str, str]:
+    """The per-field checks' verdict on ``values``, without the one-expression test."""
+    msg = object.__new__(cls)
+    for name, value in values.items():
+        object.__setattr__(msg, name, value)
+    return _verdict(msg._check)  # type: ignore[attr-defined]
+
+
+_SPECIALS = [math.nan, math.inf, -math.inf, 256, -1, 0x10000, 0x1FFFF, 2**70, 10**400, None,
+             "", "1", "bow", b"1", True, False, FixQuality.NONE, ActuatorFault.ESTOP]
+
+
+@pytest.mark.parametrize("cls", list(_VALID), ids=lambda c: c.__name__)
+def test_fast_validation_agrees_on_every_edge(cls: type) -> None:
+    """Each field in turn set to each bound, one ulp either side of it, and the odd values
+    (NaN, ±inf, None, text, a too-big int): the message is made exactly when its field
+    checks pass, and refused with their error."""
+    for name in _VALID[cls]:
+        for value in [*_EDGES, *_SPECIALS]:
+            values = {**_VALID[cls], name: value}
+            assert _verdict(lambda v=values: cls(**v)) == _checks_alone(cls, values), (
+                name, value)
+
+
+@pytest.mark.parametrize("cls", list(_VALID), ids=lambda c: c.__name__)
+def test_fast_validation_gives_the_field_checks_verdict(cls: type) -> None:
+    """Whatever the values, a message is made exactly when its field checks pass, and a
+    refusal is the field checks' own error (type and text), naming the first bad field.
+    A valid message with one or two fields replaced: the one-expression test is only
+    exercised when the other fields pass it."""
+
+    @settings(max_examples=600)
+    @given(st.data())
+    def check(data: st.DataObject) -> None:
+        values = dict(_VALID[cls])
+        for name in data.draw(st.lists(st.sampled_from(list(values)), max_size=2, unique=True)):
+            values[name] = data.draw(_WILD.get(name, _NUMBER), label=name)
+        assert _verdict(lambda: cls(**values)) == _checks_alone(cls, values)
+
+    check()
