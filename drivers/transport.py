@@ -370,12 +370,23 @@ async def open_udp(
 
 
 class _Channel:
-    """One direction of an in-memory pipe."""
+    """One direction of an in-memory pipe.
+
+    A reader waits on a future of its own in ``waiters``, which `wake` resolves: what an
+    `asyncio.Event` would do, without a coroutine of its own in every wait (a pipe carries
+    every message of a simulated device).
+    """
 
     def __init__(self) -> None:
         self.buf = bytearray()
         self.eof = False
-        self.ready = asyncio.Event()
+        self.waiters: list[asyncio.Future[None]] = []
+
+    def wake(self) -> None:
+        """Wake every reader waiting for data or EOF."""
+        for fut in self.waiters:
+            if not fut.done():
+                fut.set_result(None)
 
 
 class MemoryByteStream(ByteStream):
@@ -404,8 +415,13 @@ class MemoryByteStream(ByteStream):
                 return data
             if self._rx.eof or self._closed:
                 return b""
-            self._rx.ready.clear()
-            await self._rx.ready.wait()
+            fut: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+            waiters = self._rx.waiters
+            waiters.append(fut)
+            try:
+                await fut
+            finally:
+                waiters.remove(fut)
 
     async def write(self, data: bytes) -> None:
         """Append ``data`` to the peer's receive buffer (never blocks)."""
@@ -414,7 +430,7 @@ class MemoryByteStream(ByteStream):
         if self._tx.eof:
             raise TransportError(f"{self.name}: peer has closed")
         self._tx.buf += data
-        self._tx.ready.set()
+        self._tx.wake()
 
     async def aclose(self) -> None:
         """Close this end: the peer reads what is buffered, then EOF; its writes fail."""
@@ -423,7 +439,7 @@ class MemoryByteStream(ByteStream):
         self._closed = True
         for channel in (self._rx, self._tx):
             channel.eof = True
-            channel.ready.set()
+            channel.wake()
 
 
 def memory_pipe(name: str = "memory") -> tuple[MemoryByteStream, MemoryByteStream]:

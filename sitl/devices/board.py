@@ -185,7 +185,7 @@ class Stm32BoardSim:
         """What the board drives towards now: the setpoint when ARMED, else stop/centre."""
         self._update_state(t_s)
         if (self.state != BoardState.ARMED or self.setpoint is None
-                or self.fault_bits & ActuatorFault.ESTOP):
+                or ActuatorFault.ESTOP in self.fault_bits):
             return 0.0, 0.0
         return self.setpoint.n_rps, self.setpoint.rudder_rad
 
