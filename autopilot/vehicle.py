@@ -87,6 +87,7 @@ class VehicleCore:
         self.log = get_logger("vehicle")
         self.nav = Navigator(cfg.gnss, origin=origin)
         self.tracker = TargetTracker(cfg.target)
+        self._settings_memo: tuple[tuple[int, float], Settings] | None = None
         self._apply_to_inputs()
         self.feedback: Topic[ActuatorFeedback] = Topic("actuator_feedback", 10.0)
         self.gcs_heartbeat: Topic[int] = Topic("gcs_heartbeat", 1.0)
@@ -202,9 +203,18 @@ class VehicleCore:
         return track_timeout_s(self.tracker.period_s, fs_tgt_tmo_s)
 
     def settings(self) -> Settings:
-        """The failsafe settings from the FS_* parameters (the Target timeout ≥ 3 periods)."""
+        """The failsafe settings from the FS_* parameters (the Target timeout ≥ 3 periods).
+
+        Made again only when a parameter or the target source's period has changed: the
+        control step asks twice a step, and building them is most of a failsafe check.
+        """
+        key = (self.params.revision, self.tracker.period_s)
+        if self._settings_memo is not None and self._settings_memo[0] == key:
+            return self._settings_memo[1]
         s = Settings(**consumer_fields("failsafe", self.params.snapshot(), Settings))
-        return replace(s, target_timeout_s=self.target_timeout_s(s.target_timeout_s))
+        s = replace(s, target_timeout_s=self.target_timeout_s(s.target_timeout_s))
+        self._settings_memo = (key, s)
+        return s
 
     # ---- inputs (called by the daemon's I/O tasks) -------------------------------------------
     def on_gnss(self, msg: Any) -> None:
