@@ -2,6 +2,6 @@
 
 import sys
 
-from autopilot.cli import main
+from autopilot.console import main
 
 sys.exit(main())

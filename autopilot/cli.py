@@ -82,10 +82,17 @@ def _register(name: str, parser: argparse.ArgumentParser) -> None:
     parser.set_defaults(handler=module.main)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the `autopilot` console script."""
+def main(argv: Sequence[str] | None = None, *,
+         loaded: Callable[[], None] | None = None) -> int:
+    """Parse the command line (``argv``, or the process's own) and run the command.
+
+    ``loaded`` is called once every subcommand's module is imported and the arguments are
+    parsed, before the command runs (`autopilot.console` resumes the garbage collector).
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
+    if loaded is not None:
+        loaded()
     # Called as the process's entry point (the console script, `python -m autopilot.cli`):
     # the process is this command's alone, so a daemon it runs may freeze the heap
     # (autopilot.daemon.freeze_startup_heap). Called with arguments, it is a library call

@@ -50,3 +50,38 @@ def test_a_call_from_inside_another_program_freezes_nothing(tmp_path: Path) -> N
     rc, frozen = _run(tmp_path, "--scenario", "paper-square", in_process=True)
     assert rc == 0
     assert frozen == 0
+
+
+_CONSOLE_PROBE = textwrap.dedent("""
+    import gc, sys
+    import autopilot.params_cli
+    def handler(args):  # what the command sees of the collector when it starts
+        print(gc.isenabled(), gc.get_freeze_count())
+        return 0
+    autopilot.params_cli.main = handler
+    if sys.argv[1] == "--paused":
+        gc.disable()
+    sys.argv = ["autopilot", "params"]
+    from autopilot.console import main
+    sys.exit(main())
+""")
+
+
+def _console(*lead: str) -> tuple[str, int]:
+    out = subprocess.run([sys.executable, "-c", _CONSOLE_PROBE, *lead, "-"],
+                         capture_output=True, text=True, timeout=120, check=True)
+    enabled, frozen = out.stdout.split()
+    return enabled, int(frozen)
+
+
+def test_the_console_entry_runs_the_command_with_the_collector_on() -> None:
+    """The modules load with the collector paused; the command runs with it on, and what
+    the loading made (the libraries, the dialect) frozen out of its way."""
+    enabled, frozen = _console()
+    assert enabled == "True"
+    assert frozen > 50_000
+
+
+def test_the_console_entry_leaves_a_paused_collector_paused() -> None:
+    enabled, frozen = _console("--paused")
+    assert (enabled, frozen) == ("False", 0)
