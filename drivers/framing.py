@@ -19,7 +19,7 @@ import functools
 import math
 import operator
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Generic, TypeVar
 
 import pynmea2
@@ -264,4 +264,12 @@ def render_nmea(sentence: pynmea2.NMEASentence) -> bytes:
     """Render a pynmea2 sentence as checksummed ``$...*hh\\r\\n`` bytes (pynmea2's
     ``render(checksum=True, dollar=True, newline=True)``, its checksum by `nmea_checksum`)."""
     body = sentence.render(checksum=False, dollar=False).encode("ascii")
+    return b"$%s*%02X\r\n" % (body, nmea_checksum(body))
+
+
+def render_talker_sentence(talker: str, sentence_type: str, fields: Sequence[str]) -> bytes:
+    """`render_nmea` of ``pynmea2.TalkerSentence(talker, sentence_type, fields)``, without
+    making the sentence object: its render is the identifier ``TTsss,`` and the fields
+    joined by commas. The simulated receivers and radar send tens of thousands a run."""
+    body = f"{talker}{sentence_type},{','.join(fields)}".encode("ascii")
     return b"$%s*%02X\r\n" % (body, nmea_checksum(body))

@@ -23,7 +23,7 @@ from collections.abc import Callable
 import pynmea2
 
 from drivers.errors import DecodeError, InvalidValueError, UnsupportedMessageError
-from drivers.framing import StreamDecoder, as_float, as_int, parse_nmea, render_nmea
+from drivers.framing import StreamDecoder, as_float, as_int, parse_nmea, render_talker_sentence
 from drivers.messages import (
     KNOT_MPS,
     FixQuality,
@@ -320,7 +320,7 @@ def encode_gga(
         "",
         "",
     ]
-    return render_nmea(pynmea2.GGA(talker, "GGA", fields))
+    return render_talker_sentence(talker, "GGA", fields)
 
 
 def encode_rmc(
@@ -347,7 +347,7 @@ def encode_rmc(
         "",
         _QUALITY_TO_MODE[quality],
     ]
-    return render_nmea(pynmea2.RMC(talker, "RMC", fields))
+    return render_talker_sentence(talker, "RMC", fields)
 
 
 def encode_vtg(
@@ -369,13 +369,13 @@ def encode_vtg(
         "K",
         _QUALITY_TO_MODE[quality],
     ]
-    return render_nmea(pynmea2.VTG(talker, "VTG", fields))
+    return render_talker_sentence(talker, "VTG", fields)
 
 
 def encode_hdt(*, heading_rad: float | None, talker: str = "GN") -> bytes:
     """Encode an HDT sentence (None → empty heading, as receivers send without a solution)."""
     heading = "" if heading_rad is None else f"{deg_0_360(heading_rad, 3):.3f}"
-    return render_nmea(pynmea2.HDT(talker, "HDT", [heading, "T"]))
+    return render_talker_sentence(talker, "HDT", [heading, "T"])
 
 
 def encode_gst(
@@ -401,4 +401,4 @@ def encode_gst(
         f"{std_east_m:.3f}",
         f"{std_alt_m:.3f}",
     ]
-    return render_nmea(pynmea2.GST(talker, "GST", fields))
+    return render_talker_sentence(talker, "GST", fields)

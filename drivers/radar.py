@@ -22,7 +22,7 @@ from collections.abc import Callable
 import pynmea2
 
 from drivers.errors import DecodeError, UnsupportedMessageError
-from drivers.framing import StreamDecoder, as_float, as_int, parse_nmea, render_nmea
+from drivers.framing import StreamDecoder, as_float, as_int, parse_nmea, render_talker_sentence
 from drivers.messages import TargetObservation, angle_from_deg, deg_0_360, wrap_2pi
 from drivers.nmea import format_dm, format_time, lat_lon_deg
 
@@ -152,7 +152,7 @@ def encode_ttm(
         format_time(fix_time_s),
         acquisition,
     ]
-    return render_nmea(pynmea2.TTM(talker, "TTM", fields))
+    return render_talker_sentence(talker, "TTM", fields)
 
 
 def encode_tll(
@@ -179,4 +179,4 @@ def encode_tll(
         status,
         "",
     ]
-    return render_nmea(pynmea2.TLL(talker, "TLL", fields))
+    return render_talker_sentence(talker, "TLL", fields)

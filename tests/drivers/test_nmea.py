@@ -16,10 +16,12 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+import pynmea2
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from drivers.framing import render_nmea, render_talker_sentence
 from drivers.messages import (
     KNOT_MPS,
     FixQuality,
@@ -428,3 +430,17 @@ def test_property_checksummed_sentences_parse_as_pynmea2s(head: str, rest: str, 
     body = head + rest
     line = f"${body}*{fmt.format(_xor(body) if right else _xor(body) ^ 0x5A)}"
     assert _ours(line) == _pynmea2_alone(line)
+
+
+@given(st.sampled_from(["GN", "GP", "RA", "II"]),
+       st.sampled_from(["GGA", "RMC", "VTG", "HDT", "GST", "TTM", "TLL"]),
+       st.lists(st.text(alphabet=" .-0123456789ABCNSEWTVMKQ", max_size=12), max_size=20))
+def test_property_talker_sentences_render_as_pynmea2s(talker: str, kind: str,
+                                                      fields: list[str]) -> None:
+    """What the simulated devices send is pynmea2's own rendering of the same sentence:
+    ``render_talker_sentence`` against the sentence object's ``render`` (checksum, '$',
+    CR LF) and against `render_nmea` of it."""
+    sentence = pynmea2.TalkerSentence.sentence_types[kind](talker, kind, fields)
+    ours = render_talker_sentence(talker, kind, fields)
+    assert ours == sentence.render(checksum=True, dollar=True, newline=True).encode("ascii")
+    assert ours == render_nmea(sentence)
