@@ -14,7 +14,7 @@ cells in flight; run it again and only the missing cells run. A cell that raises
 ``RESULTS/results.parquet``.
 
 Engines: ``sitl`` runs the evaluator (sitl.evaluate.run_scenario) inside the worker;
-``daemon`` runs ``python -m autopilot.cli sim`` as a subprocess of the worker on the
+``daemon`` runs ``python -m autopilot sim`` as a subprocess of the worker on the
 cell's scenario file, so the whole daemon is measured while sitl never imports autopilot.
 """
 
@@ -479,7 +479,7 @@ def _run_daemon(cell: Mapping[str, Any]) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="campaign-cell-") as tmp:
         scen = Path(tmp) / f"{cell['scenario']}.toml"
         scen.write_text(tomli_w.dumps(cell["document"]))
-        cmd = [sys.executable, "-m", "autopilot.cli", "sim", "--scenario", str(scen),
+        cmd = [sys.executable, "-m", "autopilot", "sim", "--scenario", str(scen),
                "--controller", cell["controller"], "--seed", str(int(cell["seed"])),
                "--json", "--no-plots", "--out", str(Path(tmp) / "run")]
         if cell["duration_s"] is not None:
