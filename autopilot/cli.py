@@ -93,7 +93,8 @@ def main(argv: Sequence[str] | None = None, *,
     args = parser.parse_args(argv)
     if loaded is not None:
         loaded()
-    # Called as the process's entry point (the console script, `python -m autopilot.cli`):
+    # Called as the process's entry point (the console script and `python -m autopilot`,
+    # through autopilot.console, or `python -m autopilot.cli`):
     # the process is this command's alone, so a daemon it runs may freeze the heap
     # (autopilot.daemon.freeze_startup_heap). Called with arguments, it is a library call
     # inside someone else's process (a test), which must keep its heap collectable.

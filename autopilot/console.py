@@ -7,9 +7,10 @@ heap to free nothing. Once every module is in and the arguments are parsed, what
 is frozen (``gc.freeze``: later collections skip it; freeing by reference count goes on as
 before) and the collector resumes, before the command runs. The daemon freezes once more
 when it is built (`autopilot.daemon.freeze_startup_heap`). Measured under valgrind,
-`autopilot sim` of 2 s of paper-square, nearly all of it start-up, takes 3.93 G
-instructions entered straight at `autopilot.cli` and 3.81 G entered here (3.5% fewer): a
-daemon restarted on the boat is back that much sooner.
+`autopilot sim` of 2 s of paper-square, nearly all of it start-up, took 3.94 G
+instructions entered straight at `autopilot.cli` (9171fb4) and takes 3.81 G entered here
+(3% fewer, the GC pause most of it): a daemon restarted on the boat is back that much
+sooner.
 """
 
 from __future__ import annotations
