@@ -336,9 +336,6 @@ class ParamStore:
         for message, _holds, _names in _broken(self._defaults):
             raise ParamError(f"default overrides: {message}")
         self._values: dict[str, ParamValue] = dict(self._defaults)
-        self.revision = 0
-        """Counts changes of the values (each set that changes one, each load): what a
-        consumer that derives settings from them keys its copy on."""
         self._listeners: list[Listener] = []
         self.path = path
         self.load_problems: list[str] = []
@@ -430,7 +427,6 @@ class ParamStore:
         if self._values[name] == converted:
             return True, ""
         self._values[name] = converted
-        self.revision += 1
         if self.path is not None:
             try:
                 self.save(self.path)
@@ -541,7 +537,6 @@ class ParamStore:
             for n in names:
                 candidate[n] = self._defaults[n]
         self._values = candidate
-        self.revision += 1
         for p in problems:
             log.warning("params_file_entry_skipped", problem=p)
         return problems

@@ -87,7 +87,8 @@ class VehicleCore:
         self.log = get_logger("vehicle")
         self.nav = Navigator(cfg.gnss, origin=origin)
         self.tracker = TargetTracker(cfg.target)
-        self._settings_memo: tuple[tuple[int, float], Settings] | None = None
+        self._settings_memo: Settings | None = None
+        """The failsafe settings as last built; dropped by every parameter change."""
         self._apply_to_inputs()
         self.feedback: Topic[ActuatorFeedback] = Topic("actuator_feedback", 10.0)
         self.gcs_heartbeat: Topic[int] = Topic("gcs_heartbeat", 1.0)
@@ -145,6 +146,7 @@ class VehicleCore:
 
     def _on_param_change(self, name: str, value: object) -> None:
         self._params_dirty = True
+        self._settings_memo = None
         self.log.info("param_set", name=name, value=value)
 
     def _bompc_params(self) -> BompcParams:
@@ -205,16 +207,15 @@ class VehicleCore:
     def settings(self) -> Settings:
         """The failsafe settings from the FS_* parameters (the Target timeout ≥ 3 periods).
 
-        Made again only when a parameter or the target source's period has changed: the
-        control step asks twice a step, and building them is most of a failsafe check.
+        Made again only after a parameter has changed (the target source's period is fixed
+        by the config): the control step asks twice a step, and building them is most of a
+        failsafe check.
         """
-        key = (self.params.revision, self.tracker.period_s)
-        if self._settings_memo is not None and self._settings_memo[0] == key:
-            return self._settings_memo[1]
-        s = Settings(**consumer_fields("failsafe", self.params.snapshot(), Settings))
-        s = replace(s, target_timeout_s=self.target_timeout_s(s.target_timeout_s))
-        self._settings_memo = (key, s)
-        return s
+        if self._settings_memo is None:
+            s = Settings(**consumer_fields("failsafe", self.params.snapshot(), Settings))
+            self._settings_memo = replace(
+                s, target_timeout_s=self.target_timeout_s(s.target_timeout_s))
+        return self._settings_memo
 
     # ---- inputs (called by the daemon's I/O tasks) -------------------------------------------
     def on_gnss(self, msg: Any) -> None:
