@@ -3,7 +3,12 @@
 Targets (issue 14): 600 s of paper-square through `autopilot sim --no-plots` in ≤ 3 s wall,
 `sitl run --scenario paper-square` in ≤ 1.5 s, both quiet-equivalent: time × 2.41 /
 yardstick ms, the yardstick (../shared/bench/yardstick.py, the MMG right-hand side in plain
-floats) measured before and after the runs in this same process tree, its mean used.
+floats) measured in this same process tree before the first run and after every run: each
+run is scaled by the mean of the two readings around it, and the verdict is on the median of
+the runs so scaled. (A reading is a 30 ms sample; on a shared box the load moves within a
+minute, so two readings for a whole series scale some runs by a load they did not see.)
+The host's steal share over each series is printed with it (benchmarks/hostload.py): a
+verdict is worth its quiet-equivalent only where that share is small.
 Median of several runs, each a fresh process, so imports count as a user would see them:
 with Python's bytecode cache, written by one untimed run first (an installed wheel has it
 from pip; a checkout writes it on first use), in a temporary PYTHONPYCACHEPREFIX so the
@@ -27,6 +32,11 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+try:  # run as a script from benchmarks/, or imported as benchmarks.bench_sim
+    import hostload  # type: ignore[import-not-found]
+except ModuleNotFoundError:
+    from benchmarks import hostload
 
 BIN = Path(sys.executable).parent
 ROOT = Path(__file__).resolve().parent.parent
@@ -107,18 +117,31 @@ def _split_run(scenario: str) -> tuple[float, float]:
     return res.metrics["wall_s"], float(res.step_ms.sum()) / 1000.0
 
 
-def _line(name: str, times: list[float], ys: float | None, target_s: float,
-          cpu: list[float] | None = None) -> str:
+def scaled(times: list[float], sticks: list[float | None]) -> list[float] | None:
+    """Each run's quiet-equivalent: its time × the quiet yardstick / the mean of the readings
+    before and after it (``sticks`` has one more entry than ``times``); None if any is
+    missing."""
+    if len(sticks) != len(times) + 1 or any(y is None for y in sticks):
+        return None
+    ys = [float(y) for y in sticks]  # type: ignore[arg-type]
+    return [t * QUIET_YARDSTICK_MS / ((ys[i] + ys[i + 1]) / 2.0) for i, t in enumerate(times)]
+
+
+def _line(name: str, times: list[float], sticks: list[float | None], target_s: float,
+          cpu: list[float] | None = None, steal: float | None = None) -> str:
     med = statistics.median(times)
     runs = ", ".join(f"{t:.2f}" for t in times)
     if cpu:
         runs += f"; CPU median {statistics.median(cpu):.2f} s"
-    if ys is None:
+    quiet = scaled(times, sticks)
+    if quiet is None:
         return f"{name}: median {med:.2f} s wall (runs: {runs}); no yardstick found"
-    q = med * QUIET_YARDSTICK_MS / ys
+    q = statistics.median(quiet)
     verdict = "holds" if q <= target_s else "does not hold"
-    return (f"{name}: median {med:.2f} s wall (runs: {runs}) = {q:.2f} s quiet-equivalent "
-            f"(target ≤ {target_s:g} s: {verdict})")
+    each = ", ".join(f"{v:.2f}" for v in quiet)
+    return (f"{name}: median {med:.2f} s wall (runs: {runs}); each run quiet-equivalent: "
+            f"{each}; median {q:.2f} s (target ≤ {target_s:g} s: {verdict}); "
+            f"{hostload.describe(steal)}")
 
 
 def main() -> None:
@@ -143,25 +166,41 @@ def main() -> None:
         if not args.no_bytecode_cache:  # write the cache: short runs import the same modules
             _time([*sim_cmd, "--out", str(Path(tmp) / "warm")], env)
             _time([*run_cmd, "--duration", "1"], env)
-        y0 = yardstick_ms(ypath)
+        sim_sticks = [yardstick_ms(ypath)]
         CPU_S.clear()
-        sim = [_time([*sim_cmd[:-2], "--out", str(Path(tmp) / f"r{i}")], env)
-               for i in range(args.runs)]
+        ticks0 = hostload.cpu_ticks()
+        sim = []
+        for i in range(args.runs):
+            sim.append(_time([*sim_cmd[:-2], "--out", str(Path(tmp) / f"r{i}")], env))
+            sim_sticks.append(yardstick_ms(ypath))
+        ticks1 = hostload.cpu_ticks()
         sim_cpu = CPU_S[:]
         CPU_S.clear()
-        run = [_time(run_cmd, env) for _ in range(args.runs)]
+        run_sticks = [sim_sticks[-1]]
+        run = []
+        for _ in range(args.runs):
+            run.append(_time(run_cmd, env))
+            run_sticks.append(yardstick_ms(ypath))
+        ticks2 = hostload.cpu_ticks()
         run_cpu = CPU_S[:]
-        y1 = yardstick_ms(ypath)
-    ys = None if y0 is None or y1 is None else (y0 + y1) / 2.0
-    if ys is not None:
-        print(f"yardstick: {ys:.3f} ms (before {y0:.3f}, after {y1:.3f}; quiet "
-              f"{QUIET_YARDSTICK_MS} ms)")
+    sim_steal = hostload.steal_share(ticks0, ticks1)
+    run_steal = hostload.steal_share(ticks1, ticks2)
+    readings = [y for y in sim_sticks + run_sticks[1:] if y is not None]
+    if readings:
+        print(f"yardstick: {len(readings)} readings, median {statistics.median(readings):.3f} "
+              f"ms, {min(readings):.3f}-{max(readings):.3f} (quiet {QUIET_YARDSTICK_MS} ms)")
     print("bytecode cache: " + ("none (every module compiled in every run)"
                                 if args.no_bytecode_cache else "written by an untimed run"))
-    print(_line(f"autopilot sim {args.scenario} --no-plots", sim, ys, SIM_TARGET_S, sim_cpu))
-    print(_line(f"sitl run {args.scenario}", run, ys, RUN_TARGET_S, run_cpu))
-    report: dict[str, object] = {"yardstick_ms": ys, "sim_s": sim, "run_s": run,
-                                 "sim_cpu_s": sim_cpu, "run_cpu_s": run_cpu}
+    print(_line(f"autopilot sim {args.scenario} --no-plots", sim, sim_sticks, SIM_TARGET_S,
+                sim_cpu, sim_steal))
+    print(_line(f"sitl run {args.scenario}", run, run_sticks, RUN_TARGET_S, run_cpu,
+                run_steal))
+    report: dict[str, object] = {
+        "yardstick_ms": {"sim": sim_sticks, "run": run_sticks}, "sim_s": sim, "run_s": run,
+        "sim_quiet_equivalent_s": scaled(sim, sim_sticks),
+        "run_quiet_equivalent_s": scaled(run, run_sticks),
+        "sim_cpu_s": sim_cpu, "run_cpu_s": run_cpu,
+        "steal_share": {"sim": sim_steal, "run": run_steal}}
     if not args.no_split:
         for name, fn in (("autopilot sim", _split_sim), ("sitl run", _split_run)):
             loop_s, ctrl_s = fn(args.scenario)

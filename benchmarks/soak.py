@@ -6,7 +6,9 @@ end of the first hour and at the end, every event the daemon announced against w
 (rotated) event log holds, the rotated log files, and whether any task died.
 Pass criteria (issue 8): no task dies, memory grows ≤ 10% after warm-up, logs rotate, the
 event log loses no event. Speed: 24 h in ≤ 10 min wall, quiet-equivalent (wall ×
-2.41 / the yardstick ms, measured before and after the run). Run:
+2.41 / the yardstick ms, measured before and after the run), with the host's steal share over
+the run (benchmarks/hostload.py): the two readings stand for the run's load only where that
+share is small. Run:
 .venv/bin/python benchmarks/soak.py [--hours H]
 (also `make test-slow`, through tests/system/test_soak.py with a shorter run).
 """
@@ -28,8 +30,10 @@ from autopilot.vtime import VirtualTimeEventLoop
 from sitl.scenario import FaultSpec, load_scenario
 
 try:  # imported as benchmarks.soak (tests), or run as a script from benchmarks/
+    from benchmarks import hostload
     from benchmarks.bench_sim import QUIET_YARDSTICK_MS, find_yardstick, yardstick_ms
 except ModuleNotFoundError:
+    import hostload  # type: ignore[import-not-found,no-redef]
     from bench_sim import QUIET_YARDSTICK_MS, find_yardstick, yardstick_ms  # type: ignore
 
 ROTATION = ("target_silent", "gnss_both_lost", "actuator_link_lost", "gnss_degrade",
@@ -103,8 +107,12 @@ def main() -> int:
     out_dir = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="soak-"))
     ystick = find_yardstick(args.yardstick)
     y0 = yardstick_ms(ystick)
+    ticks0 = hostload.cpu_ticks()
     report = soak(args.hours, out_dir, freeze_heap=True)
+    steal = hostload.steal_share(ticks0, hostload.cpu_ticks())
     y1 = yardstick_ms(ystick)
+    # The two readings bound the run's load only where the host took little of it.
+    report["steal_share"] = None if steal is None else round(steal, 4)
     if y0 is not None and y1 is not None:  # target (issue 14): 24 h in ≤ 10 min quiet-equivalent
         report["yardstick_ms"] = round((y0 + y1) / 2.0, 3)
         report["wall_s_quiet_equivalent"] = round(

@@ -1,0 +1,47 @@
+"""The benchmarks' arithmetic: the host's steal share from /proc/stat, and the scaling of
+each run by the yardstick readings around it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from benchmarks import hostload
+from benchmarks.bench_sim import QUIET_YARDSTICK_MS, scaled
+
+# man 5 proc: cpu  user nice system idle iowait irq softirq steal guest guest_nice
+BEFORE = "cpu  1000 10 200 5000 40 5 15 30 0 0\ncpu0 500 5 100 2500 20 2 7 15 0 0\n"
+AFTER = "cpu  1600 10 300 5400 60 5 25 330 0 0\ncpu0 800 5 150 2700 30 2 12 165 0 0\n"
+
+
+def test_steal_share_is_steal_over_what_the_box_wanted(tmp_path: Path) -> None:
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.write_text(BEFORE)
+    b.write_text(AFTER)
+    before, after = hostload.cpu_ticks(a), hostload.cpu_ticks(b)
+    assert before == hostload.CpuTicks(busy=1230, steal=30, idle=5040)
+    # busy +600 user +100 system +10 softirq = 710 ticks run; +300 stolen; idle not counted
+    assert hostload.steal_share(before, after) == pytest.approx(300 / 1010)
+    assert "29.7%" in hostload.describe(hostload.steal_share(before, after))
+
+
+def test_steal_share_without_a_reading_or_without_demand(tmp_path: Path) -> None:
+    a = tmp_path / "a"
+    a.write_text(BEFORE)
+    ticks = hostload.cpu_ticks(a)
+    assert hostload.cpu_ticks(tmp_path / "absent") is None
+    (tmp_path / "old").write_text("cpu  1 2 3 4\n")  # a kernel before the steal field
+    assert hostload.cpu_ticks(tmp_path / "old") is None
+    assert hostload.steal_share(None, ticks) is None
+    assert hostload.steal_share(ticks, ticks) is None  # nothing wanted: no share
+    assert hostload.describe(None).startswith("steal: not measured")
+
+
+def test_each_run_is_scaled_by_the_readings_around_it() -> None:
+    quiet = QUIET_YARDSTICK_MS
+    # The load doubles between the second and third reading: the second run is scaled by
+    # the mean of the two around it, not by the series' first and last.
+    assert scaled([3.0, 4.5], [quiet, quiet, 2 * quiet]) == pytest.approx([3.0, 3.0])
+    assert scaled([3.0], [quiet]) is None  # a reading missing
+    assert scaled([3.0], [quiet, None]) is None  # no yardstick script
