@@ -45,3 +45,15 @@ def test_each_run_is_scaled_by_the_readings_around_it() -> None:
     assert scaled([3.0, 4.5], [quiet, quiet, 2 * quiet]) == pytest.approx([3.0, 3.0])
     assert scaled([3.0], [quiet]) is None  # a reading missing
     assert scaled([3.0], [quiet, None]) is None  # no yardstick script
+
+
+def test_the_verdict_is_the_median_time_over_the_median_reading() -> None:
+    from benchmarks.bench_sim import _line
+
+    quiet = QUIET_YARDSTICK_MS
+    # One low reading (a lull the 30 ms sample caught) does not move the series' median.
+    line = _line("sim", [3.2, 3.0, 2.8], [quiet, quiet / 2, quiet, quiet], 3.0, steal=0.01)
+    assert "= 3.00 s quiet-equivalent" in line and "3 s: holds" in line
+    assert "steal: 1.0%" in line
+    line = _line("sim", [3.2, 3.1, 3.3], [quiet] * 4, 3.0)
+    assert "= 3.20 s quiet-equivalent" in line and "does not hold" in line
