@@ -2,7 +2,8 @@
 
 Prints the wall time of each, the yardstick (../shared/bench/yardstick.py, median of 7)
 taken before, between and after, and the ratio of the 2-worker time to half the 1-worker
-time (ideal 1.0; the bound is 1.3). Each run starts from an empty results folder. Heavy:
+time (ideal 1.0; the bound is 1.3), and the host's steal share during each run
+(benchmarks/hostload.py). Each run starts from an empty results folder. Heavy:
 run it alone. ``python benchmarks/campaign_scaling.py [--spec FILE] [--out DIR]``
 """
 
@@ -16,6 +17,11 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+try:  # run as a script from benchmarks/, or imported as benchmarks.campaign_scaling
+    import hostload  # type: ignore[import-not-found]
+except ModuleNotFoundError:
+    from benchmarks import hostload
 
 REPO = Path(__file__).resolve().parent.parent
 YARDSTICK = REPO.parent.parent / "shared" / "bench" / "yardstick.py"
@@ -40,13 +46,15 @@ def main() -> int:
 
     spec = load_spec(args.spec)
     sticks = [yardstick_ms()]
-    walls = {}
+    walls, steal = {}, {}
     for workers in (1, 2):
         out = Path(args.out) / f"workers-{workers}"
         shutil.rmtree(out, ignore_errors=True)
+        ticks = hostload.cpu_ticks()
         t0 = time.perf_counter()
         outcome = run_campaign(spec, out, workers=workers)
         walls[workers] = time.perf_counter() - t0
+        steal[workers] = hostload.steal_share(ticks, hostload.cpu_ticks())
         print(f"{workers} worker(s): {outcome.ran} runs, {outcome.failed} failed, "
               f"{walls[workers]:.1f} s wall", flush=True)
         sticks.append(yardstick_ms())
@@ -55,6 +63,8 @@ def main() -> int:
     result = {"runs": outcome.total, "wall_1_worker_s": round(walls[1], 1),
               "wall_2_workers_s": round(walls[2], 1), "ratio_to_ideal_half": round(ratio, 3),
               "yardstick_ms": sticks,
+              "steal_share": {f"{w}_worker{'s' if w > 1 else ''}": None if v is None
+                              else round(v, 4) for w, v in steal.items()},
               "yardstick_median_ms": round(statistics.median(ys), 3) if ys else None}
     if ys:
         scale = 2.41 / statistics.median(ys)
