@@ -4,11 +4,13 @@ Targets (issue 14): 600 s of paper-square through `autopilot sim --no-plots` in 
 `sitl run --scenario paper-square` in ≤ 1.5 s, both quiet-equivalent: time × 2.41 /
 yardstick ms, the yardstick (../shared/bench/yardstick.py, the MMG right-hand side in plain
 floats) measured in this same process tree before the first run and after every run; the
-verdict is on the median time over the median of the series' readings (a reading is a 30 ms
-sample, so one or two of them can miss the load a run meets). Each run scaled by the two
-readings around it is printed too, as the spread. So is the host's steal share over each
-series (benchmarks/hostload.py): a verdict is worth its quiet-equivalent only where that
-share is small.
+verdict is on the median time over the mean of the series' readings. A reading is a 30 ms
+sample; on a box whose speed flips between two states every few seconds (as this shared
+one does), one reading catches one state, a run meets both, and the mean of many readings
+stands for the share of each. Each run scaled by the two readings around it is printed
+too, as the spread. So is the host's steal share over each series
+(benchmarks/hostload.py): a verdict is worth its quiet-equivalent only where that share is
+small.
 Median of several runs, each a fresh process, so imports count as a user would see them:
 with Python's bytecode cache, written by one untimed run first (an installed wheel has it
 from pip; a checkout writes it on first use), in a temporary PYTHONPYCACHEPREFIX so the
@@ -136,12 +138,12 @@ def _line(name: str, times: list[float], sticks: list[float | None], target_s: f
     quiet = scaled(times, sticks)
     if quiet is None:
         return f"{name}: median {med:.2f} s wall (runs: {runs}); no yardstick found"
-    ys = statistics.median(float(y) for y in sticks)  # type: ignore[arg-type]
+    ys = statistics.fmean(float(y) for y in sticks)  # type: ignore[arg-type]
     q = med * QUIET_YARDSTICK_MS / ys
     verdict = "holds" if q <= target_s else "does not hold"
     each = ", ".join(f"{v:.2f}" for v in quiet)
     return (f"{name}: median {med:.2f} s wall (runs: {runs}) = {q:.2f} s quiet-equivalent "
-            f"at the series' median yardstick {ys:.3f} ms (target ≤ {target_s:g} s: "
+            f"at the series' mean yardstick {ys:.3f} ms (target ≤ {target_s:g} s: "
             f"{verdict}); each run by the readings around it: {each}; "
             f"{hostload.describe(steal)}")
 

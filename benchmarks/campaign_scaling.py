@@ -1,7 +1,7 @@
 """The standard campaign (campaigns/standard.toml) on a local cluster of 1 and of 2 workers.
 
 Prints the wall time of each, the yardstick (../shared/bench/yardstick.py, median of 7)
-taken before, between and after, and the ratio of the 2-worker time to half the 1-worker
+taken before, between and after (their mean scales the quiet-equivalents), and the ratio of the 2-worker time to half the 1-worker
 time (ideal 1.0; the bound is 1.3), and the host's steal share during each run
 (benchmarks/hostload.py). Each run starts from an empty results folder. Heavy:
 run it alone. ``python benchmarks/campaign_scaling.py [--spec FILE] [--out DIR]``
@@ -65,9 +65,9 @@ def main() -> int:
               "yardstick_ms": sticks,
               "steal_share": {f"{w}_worker{'s' if w > 1 else ''}": None if v is None
                               else round(v, 4) for w, v in steal.items()},
-              "yardstick_median_ms": round(statistics.median(ys), 3) if ys else None}
+              "yardstick_mean_ms": round(statistics.fmean(ys), 3) if ys else None}
     if ys:
-        scale = 2.41 / statistics.median(ys)
+        scale = 2.41 / statistics.fmean(ys)
         result["quiet_equivalent_1_worker_s"] = round(walls[1] * scale, 1)
         result["quiet_equivalent_2_workers_s"] = round(walls[2] * scale, 1)
     print(json.dumps(result, indent=2))

@@ -47,13 +47,17 @@ def test_each_run_is_scaled_by_the_readings_around_it() -> None:
     assert scaled([3.0], [quiet, None]) is None  # no yardstick script
 
 
-def test_the_verdict_is_the_median_time_over_the_median_reading() -> None:
+def test_the_verdict_is_the_median_time_over_the_mean_reading() -> None:
     from benchmarks.bench_sim import _line
 
     quiet = QUIET_YARDSTICK_MS
-    # One low reading (a lull the 30 ms sample caught) does not move the series' median.
-    line = _line("sim", [3.2, 3.0, 2.8], [quiet, quiet / 2, quiet, quiet], 3.0, steal=0.01)
-    assert "= 3.00 s quiet-equivalent" in line and "3 s: holds" in line
+    # Readings that catch the box in its fast state half the time: the mean stands for a
+    # run that meets both states (0.75 of the slow reading here), a median would pick one.
+    line = _line("sim", [3.2, 3.0, 2.8], [quiet, quiet / 2, quiet, quiet / 2], 3.0,
+                 steal=0.01)
+    assert "= 4.00 s quiet-equivalent" in line and "does not hold" in line
     assert "steal: 1.0%" in line
-    line = _line("sim", [3.2, 3.1, 3.3], [quiet] * 4, 3.0)
+    line = _line("sim", [3.2, 2.9, 3.3], [quiet] * 4, 3.0)
     assert "= 3.20 s quiet-equivalent" in line and "does not hold" in line
+    line = _line("sim", [3.0, 2.9, 3.3], [quiet] * 4, 3.0)
+    assert "= 3.00 s quiet-equivalent" in line and "3 s: holds" in line
