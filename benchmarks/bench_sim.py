@@ -191,8 +191,9 @@ def main() -> None:
     run_steal = hostload.steal_share(ticks1, ticks2)
     readings = [y for y in sim_sticks + run_sticks[1:] if y is not None]
     if readings:
-        print(f"yardstick: {len(readings)} readings, median {statistics.median(readings):.3f} "
-              f"ms, {min(readings):.3f}-{max(readings):.3f} (quiet {QUIET_YARDSTICK_MS} ms)")
+        print(f"yardstick: {len(readings)} readings, mean {statistics.fmean(readings):.3f} ms, "
+              f"median {statistics.median(readings):.3f}, {min(readings):.3f}-"
+              f"{max(readings):.3f} (quiet {QUIET_YARDSTICK_MS} ms)")
     print("bytecode cache: " + ("none (every module compiled in every run)"
                                 if args.no_bytecode_cache else "written by an untimed run"))
     print(_line(f"autopilot sim {args.scenario} --no-plots", sim, sim_sticks, SIM_TARGET_S,

@@ -1,9 +1,10 @@
 """The standard campaign (campaigns/standard.toml) on a local cluster of 1 and of 2 workers.
 
 Prints the wall time of each, the yardstick (../shared/bench/yardstick.py, median of 7)
-taken before, between and after (their mean scales the quiet-equivalents), and the ratio of the 2-worker time to half the 1-worker
-time (ideal 1.0; the bound is 1.3), and the host's steal share during each run
-(benchmarks/hostload.py). Each run starts from an empty results folder. Heavy:
+taken before, between and after (their mean scales the quiet-equivalents), the ratio of
+the 2-worker time to half the 1-worker time (ideal 1.0; the bound is 1.3), and the host's
+steal share during each run (benchmarks/hostload.py). Each run starts from an empty
+results folder. Heavy:
 run it alone. ``python benchmarks/campaign_scaling.py [--spec FILE] [--out DIR]``
 """
 

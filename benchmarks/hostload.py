@@ -4,8 +4,10 @@ On a shared virtual machine the hypervisor runs other guests on our cores; the t
 wanted to run and was not let is *steal* (the eighth number of /proc/stat's ``cpu`` line,
 man 5 proc). A wall-time benchmark pays it in full. The yardstick (a 30 ms sample, median
 of 7) scales away a core that is slower all through a run, but not steal that comes and
-goes within it, so a timing is only worth its quiet-equivalent when the steal share over the
-run is small. The benchmarks print it next to every verdict.
+goes within it (nor a core whose speed flips within it: docs/sitl.md, "Measuring on a box
+that flips between two speeds"), so a timing is only worth its quiet-equivalent when the
+steal share over the run is small and the readings agree. The benchmarks print it next to
+every verdict.
 """
 
 from __future__ import annotations
