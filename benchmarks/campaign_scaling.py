@@ -5,7 +5,7 @@ taken before, between and after (their mean scales the quiet-equivalents), the r
 the 2-worker time to half the 1-worker time (ideal 1.0; the bound is 1.3), and the host's
 steal share during each run (benchmarks/hostload.py). Each run starts from an empty
 results folder. Heavy:
-run it alone. ``python benchmarks/campaign_scaling.py [--spec FILE] [--out DIR]``
+run it alone. ``python benchmarks/campaign_scaling.py [--spec FILE] [--out DIR] [--yardstick PATH]``
 """
 
 from __future__ import annotations
@@ -14,39 +14,31 @@ import argparse
 import json
 import shutil
 import statistics
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 try:  # run as a script from benchmarks/, or imported as benchmarks.campaign_scaling
     import hostload  # type: ignore[import-not-found]
+    from bench_sim import QUIET_YARDSTICK_MS, find_yardstick, yardstick_ms  # type: ignore
 except ModuleNotFoundError:
     from benchmarks import hostload
+    from benchmarks.bench_sim import QUIET_YARDSTICK_MS, find_yardstick, yardstick_ms
 
 REPO = Path(__file__).resolve().parent.parent
-YARDSTICK = REPO.parent.parent / "shared" / "bench" / "yardstick.py"
-
-
-def yardstick_ms() -> float | None:
-    """The machine yardstick in ms, or None where the shared file is absent."""
-    for path in (YARDSTICK, Path("/work/shared/bench/yardstick.py")):
-        if path.is_file():
-            out = subprocess.run([sys.executable, str(path)], capture_output=True, text=True,
-                                 check=True)
-            return float(out.stdout.strip())
-    return None
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--spec", default=str(REPO / "campaigns" / "standard.toml"))
     ap.add_argument("--out", default=str(REPO / "runs" / "campaign-scaling"))
+    ap.add_argument("--yardstick", default=None, help="path of shared/bench/yardstick.py")
     args = ap.parse_args()
+    ystick = find_yardstick(args.yardstick)
+
     from sitl.campaign import load_spec, run_campaign
 
     spec = load_spec(args.spec)
-    sticks = [yardstick_ms()]
+    sticks = [yardstick_ms(ystick)]
     walls, steal = {}, {}
     for workers in (1, 2):
         out = Path(args.out) / f"workers-{workers}"
@@ -58,7 +50,7 @@ def main() -> int:
         steal[workers] = hostload.steal_share(ticks, hostload.cpu_ticks())
         print(f"{workers} worker(s): {outcome.ran} runs, {outcome.failed} failed, "
               f"{walls[workers]:.1f} s wall", flush=True)
-        sticks.append(yardstick_ms())
+        sticks.append(yardstick_ms(ystick))
     ys = [s for s in sticks if s is not None]
     ratio = walls[2] / (walls[1] / 2.0)
     result = {"runs": outcome.total, "wall_1_worker_s": round(walls[1], 1),
@@ -68,7 +60,7 @@ def main() -> int:
                               else round(v, 4) for w, v in steal.items()},
               "yardstick_mean_ms": round(statistics.fmean(ys), 3) if ys else None}
     if ys:
-        scale = 2.41 / statistics.fmean(ys)
+        scale = QUIET_YARDSTICK_MS / statistics.fmean(ys)
         result["quiet_equivalent_1_worker_s"] = round(walls[1] * scale, 1)
         result["quiet_equivalent_2_workers_s"] = round(walls[2] * scale, 1)
     print(json.dumps(result, indent=2))
