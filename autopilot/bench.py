@@ -13,6 +13,7 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -41,12 +42,13 @@ def replay_states(scenario: str = "paper-square", seed: int | None = None
 
 
 def bench(scenario: str = "paper-square", solver: str | None = None, repeats: int = 5,
-          coupling: str = "decoupled", overrides: dict[str, Any] | None = None
-          ) -> dict[str, Any]:
+          coupling: str = "decoupled", overrides: dict[str, Any] | None = None,
+          between: Callable[[], None] | None = None) -> dict[str, Any]:
     """Median over repeats of the per-step medians/p99, and the QP time per step.
 
     ``overrides`` are BompcParams fields for the replaying controller (the run that makes
-    the states uses the scenario's own settings)."""
+    the states uses the scenario's own settings). ``between`` is called before the first
+    repeat and after each one (benchmarks/bench_controller.py reads the yardstick there)."""
     from mpc.bompc import Bompc, BompcParams
     from mpc.vessel import load_vessel
     from sitl.scenario import resolve_vessel_path
@@ -58,6 +60,8 @@ def bench(scenario: str = "paper-square", solver: str | None = None, repeats: in
         chosen["solver"] = solver
     params = BompcParams(**chosen)
     medians, p99s, qps = [], [], []
+    if between is not None:
+        between()
     for _ in range(repeats):
         ctrl = Bompc(vessel, sc.zone, params, sc.guidance)
         ctrl.reset(states[0][0])
@@ -70,12 +74,16 @@ def bench(scenario: str = "paper-square", solver: str | None = None, repeats: in
         medians.append(float(np.median(step_ms)))
         p99s.append(float(np.percentile(step_ms, 99)))
         qps.append(float(np.nanmedian(qp_ms)))
+        if between is not None:
+            between()
     return {"scenario": scenario, "solver": params.solver, "coupling": coupling,
             "overrides": dict(overrides or {}),
             "steps": len(states), "repeats": repeats,
             "step_ms_median": round(float(np.median(medians)), 3),
             "step_ms_p99": round(float(np.median(p99s)), 3),
-            "qp_ms_median": round(float(np.median(qps)), 3)}
+            "qp_ms_median": round(float(np.median(qps)), 3),
+            "repeat_step_ms_median": [round(v, 4) for v in medians],
+            "repeat_step_ms_p99": [round(v, 4) for v in p99s]}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -2,7 +2,11 @@
 
 Targets (issue 3): (a) <= 10 µs per single-state model evaluation, (b) <= 0.5 s for a
 600 s closed-loop simulation at 10 Hz (RK4, actuator limits, a zig-zag-like command).
-Prints the median of several runs. ``python benchmarks/bench_model.py [--vessel NAME]``.
+Prints the median of several runs, wall and quiet-equivalent (time × 2.41 / yardstick ms,
+the yardstick, ../shared/bench/yardstick.py, read before each benchmark and after the last;
+their mean scales all three, as in bench_sim), with the host's steal share (hostload.py);
+the targets are judged on the quiet-equivalents (on wall time where there is no yardstick).
+``python benchmarks/bench_model.py [--vessel NAME] [--yardstick PATH]``.
 """
 
 from __future__ import annotations
@@ -22,6 +26,13 @@ from mpc.environment import Environment
 from mpc.integrate import rk4_step, simulate
 from mpc.mmg import derivatives
 from mpc.vessel import load_vessel
+
+try:  # run as a script from benchmarks/, or imported as benchmarks.bench_model
+    import hostload  # type: ignore[import-not-found]
+    from bench_sim import QUIET_YARDSTICK_MS, find_yardstick, yardstick_ms  # type: ignore
+except ModuleNotFoundError:
+    from benchmarks import hostload
+    from benchmarks.bench_sim import QUIET_YARDSTICK_MS, find_yardstick, yardstick_ms
 
 TARGET_EVAL_US = 10.0
 TARGET_SIM_S = 0.5
@@ -79,17 +90,37 @@ def main() -> int:
     """Run the benchmarks and print the figures; exit 1 when a target is missed."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--vessel", default="dtmb5415")
+    parser.add_argument("--yardstick", default=None, help="path of shared/bench/yardstick.py")
     args = parser.parse_args()
+    ypath = find_yardstick(args.yardstick)
+    sticks = [yardstick_ms(ypath)]
+    ticks0 = hostload.cpu_ticks()
     eval_us, eval_best = bench_eval(args.vessel)
+    sticks.append(yardstick_ms(ypath))
     sim_s, sim_best = bench_sim(args.vessel)
+    sticks.append(yardstick_ms(ypath))
     batch_ms = bench_batch(args.vessel)
+    ticks1 = hostload.cpu_ticks()
+    sticks.append(yardstick_ms(ypath))
+    ys = [y for y in sticks if y is not None]
+    scale = QUIET_YARDSTICK_MS / statistics.fmean(ys) if len(ys) == len(sticks) else None
+
+    def quiet(value: float, unit: str) -> str:
+        return "" if scale is None else f" = {value * scale:.3f} {unit} quiet-equivalent"
+
     print(f"vessel {args.vessel}")
-    print(f"(a) single-state model evaluation: {eval_us:.2f} us median "
+    print("yardstick: " + ("none found (times are wall only)" if scale is None else
+                           f"{', '.join(f'{y:.3f}' for y in ys)} ms, mean "
+                           f"{statistics.fmean(ys):.3f} (quiet {QUIET_YARDSTICK_MS} ms)"))
+    print(f"(a) single-state model evaluation: {eval_us:.2f} us median{quiet(eval_us, 'us')} "
           f"(best {eval_best:.2f}; target <= {TARGET_EVAL_US:g} us)")
-    print(f"(b) 600 s simulation at 10 Hz:     {sim_s:.3f} s median "
+    print(f"(b) 600 s simulation at 10 Hz:     {sim_s:.3f} s median{quiet(sim_s, 's')} "
           f"(best {sim_best:.3f}; target <= {TARGET_SIM_S:g} s)")
-    print(f"    batch RK4 step, 1000 states:   {batch_ms:.2f} ms median")
-    ok = eval_us <= TARGET_EVAL_US and sim_s <= TARGET_SIM_S
+    print(f"    batch RK4 step, 1000 states:   {batch_ms:.2f} ms median{quiet(batch_ms, 'ms')}")
+    print(hostload.describe(hostload.steal_share(ticks0, ticks1)))
+    k = 1.0 if scale is None else scale
+    ok = eval_us * k <= TARGET_EVAL_US and sim_s * k <= TARGET_SIM_S
+    print("targets: " + ("both hold" if ok else "missed"))
     return 0 if ok else 1
 
 

@@ -49,9 +49,15 @@ RUN_TARGET_S = 1.5
 
 
 def find_yardstick(given: str | None = None) -> Path | None:
-    """The yardstick script: --yardstick, $BOMPC_YARDSTICK, or shared/bench/ beside the repo."""
-    for cand in (given, os.environ.get("BOMPC_YARDSTICK")):
+    """The yardstick script: --yardstick, $BOMPC_YARDSTICK, or shared/bench/ beside the repo
+    (None if there is none there). A path given that is not a file ends the benchmark with
+    a one-line error, before anything is timed."""
+    env = os.environ.get("BOMPC_YARDSTICK")
+    for source, cand in (("--yardstick", given), ("BOMPC_YARDSTICK", env)):
         if cand:
+            if not Path(cand).is_file():
+                raise SystemExit(f"{source} {cand}: no such file (the path of "
+                                 "shared/bench/yardstick.py)")
             return Path(cand)
     for base in (ROOT.parent, ROOT.parent.parent):
         path = base / "shared" / "bench" / "yardstick.py"

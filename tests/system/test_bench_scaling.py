@@ -61,3 +61,32 @@ def test_the_verdict_is_the_median_time_over_the_mean_reading() -> None:
     assert "= 3.20 s quiet-equivalent" in line and "does not hold" in line
     line = _line("sim", [3.0, 2.9, 3.3], [quiet] * 4, 3.0)
     assert "= 3.00 s quiet-equivalent" in line and "3 s: holds" in line
+
+
+def test_a_yardstick_path_that_is_not_a_file_is_a_one_line_error(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from benchmarks.bench_sim import find_yardstick
+
+    with pytest.raises(SystemExit, match=r"^--yardstick .*absent: no such file"):
+        find_yardstick(str(tmp_path / "absent"))
+    monkeypatch.setenv("BOMPC_YARDSTICK", str(tmp_path / "gone"))
+    with pytest.raises(SystemExit, match=r"^BOMPC_YARDSTICK .*gone: no such file"):
+        find_yardstick(None)
+    script = tmp_path / "yardstick.py"
+    script.write_text("print(4.82)\n")
+    assert find_yardstick(str(script)) == script
+
+
+def test_the_controller_verdict_is_the_median_step_over_the_mean_reading() -> None:
+    from benchmarks.bench_controller import verdict
+
+    out = {"solver": "daqp", "coupling": "decoupled", "steps": 600, "repeats": 2,
+           "step_ms_median": 0.8, "step_ms_p99": 3.0}
+    quiet = QUIET_YARDSTICK_MS
+    # Readings at 1, 2 and 2 × the quiet yardstick: mean 5/3, so the times scale by 0.6.
+    line = verdict(out, [quiet, 2 * quiet, 2 * quiet], 0.0)
+    assert "median 0.480 ms (holds: ≤ 0.5)" in line and "p99 1.800 ms (holds: ≤ 2)" in line
+    assert "steal: 0.0%" in line
+    line = verdict(out, [quiet] * 3, None)
+    assert "median 0.800 ms (does not hold" in line and "p99 3.000 ms (does not hold" in line
+    assert verdict(out, [quiet, None, quiet], None).endswith("no verdict")
