@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -280,8 +281,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def one_blas_thread() -> None:
+    """One BLAS/OpenMP thread for the libraries this process loads from now on, as the
+    daemon runs (autopilot.daemon.limit_blas_threads), unless the user set a number.
+
+    The evaluator's matrices are tiny: a second OpenBLAS thread only spins. `sitl run
+    --scenario paper-square` took 1.73 s of CPU for 1.51 s wall with one thread a core,
+    1.42 s for the same wall with one (medians of 5 alternated pairs). Set as variables
+    before numpy loads, so that every copy of OpenBLAS (numpy's, scipy's) starts with it;
+    campaign workers inherit it (dask's nanny sets the same for its workers)."""
+    for var in BLAS_THREAD_VARIABLES:
+        os.environ.setdefault(var, "1")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the sitl command line; return the exit status (2 on bad input)."""
+    one_blas_thread()
     from mpc.integrate import IntegrationStepError
     from mpc.vessel import VesselFileError
     from sitl.manoeuvre import ManoeuvreError
