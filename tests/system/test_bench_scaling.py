@@ -90,3 +90,26 @@ def test_the_controller_verdict_is_the_median_step_over_the_mean_reading() -> No
     line = verdict(out, [quiet] * 3, None)
     assert "median 0.800 ms (does not hold" in line and "p99 3.000 ms (does not hold" in line
     assert verdict(out, [quiet, None, quiet], None).endswith("no verdict")
+
+
+def test_the_soak_reads_the_yardstick_inside_the_run_and_leaves_the_pauses_out(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import time
+
+    from benchmarks import soak
+
+    monkeypatch.setattr(soak, "READ_EVERY_S", 60.0)
+    calls: list[float] = []
+
+    def reading() -> float:
+        time.sleep(0.4)  # a slow reading: its time must not count as the run's
+        calls.append(time.perf_counter())
+        return 4.82
+
+    t0 = time.perf_counter()
+    report = soak.soak(150.0 / 3600.0, tmp_path, read_yardstick=reading)
+    elapsed = time.perf_counter() - t0
+    assert report["yardstick_during_ms"] == [4.82, 4.82]  # at 60 s and 120 s simulated
+    assert report["paused_s"] >= 0.8
+    assert report["wall_s"] <= elapsed - 0.8 + 0.1  # rounded to 0.1 s
+    assert report["tasks_died"] == 0 and report["rc"] == 0
