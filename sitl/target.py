@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -50,6 +51,7 @@ class TargetTrajectory:
     def __init__(self, spec: TargetSpec, duration_s: float) -> None:
         self.spec = spec
         self.duration_s = duration_s
+        self._last: TargetState | None = None
         if spec.track == "legs":
             self._build_legs(duration_s)
 
@@ -99,10 +101,25 @@ class TargetTrajectory:
         self._course, self._speed, self._rate, self._accel = course, speed, rate, accel
 
     def state(self, t_s: float) -> TargetState:
-        """The target's state at ``t_s``."""
-        x, y, c, v, r, a = self.states(np.array([t_s]))
-        return TargetState(float(t_s), float(x[0]), float(y[0]), float(c[0]), float(v[0]),
-                           float(r[0]), float(a[0]))
+        """The target's state at ``t_s``: the same floats as ``states`` at that one time.
+
+        One report of the target asks for the state at its time two or three times (the
+        fix, the reported motion, the truth beside it), so the last one is kept. A
+        sinusoid is computed on floats (``_sine_at``), not through one-element arrays."""
+        t_s = float(t_s)
+        last = self._last
+        if last is not None and last.t_s == t_s \
+                and math.copysign(1.0, last.t_s) == math.copysign(1.0, t_s):
+            return last
+        if self.spec.track == "sine":
+            x, y, c, v, r, a = self._sine_at(t_s)
+            state = TargetState(t_s, x, y, _wrap_course(c), v, r, a)
+        else:
+            xs, ys, cs, vs, rs, accs = self.states(np.array([t_s]))
+            state = TargetState(t_s, float(xs[0]), float(ys[0]), float(cs[0]), float(vs[0]),
+                                float(rs[0]), float(accs[0]))
+        self._last = state
+        return state
 
     def states(self, t_s: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
         """Arrays (x, y, course wrapped to (-π, π], speed, turn rate, speed rate) at ``t_s``.
@@ -115,7 +132,7 @@ class TargetTrajectory:
             x, y, c, v, r, a = self._sine(t)
         else:
             x, y, c, v, r, a = self._legs(t)
-        return x, y, -(np.mod(-c + math.pi, 2.0 * math.pi) - math.pi), v, r, a
+        return x, y, _wrap_course(c), v, r, a
 
     def _legs(self, t_s: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
         """Interpolate the integrated legs; extrapolate straight back before t = 0."""
@@ -156,6 +173,41 @@ class TargetTrajectory:
         turn_rate = v_along * lat_acc / denom
         speed_rate = lat_rate * lat_acc / np.maximum(speed, 1e-9)
         return x, y, course, speed, turn_rate, speed_rate
+
+    def _sine_at(self, t: float) -> tuple[float, float, float, float, float, float]:
+        """``_sine`` at one time on floats: the same operations in the same order, numpy's
+        own functions for cos, sin, hypot and arctan2 (on a float they run the loop a
+        one-element array runs, so the bits are the array path's; tests/sitl/test_target.py
+        holds the two equal). ~6 µs against ~25 µs through arrays."""
+        spec = self.spec
+        assert spec.sine is not None
+        amp, omega = spec.sine.amplitude_m, 2.0 * math.pi / spec.sine.period_s
+        phase = omega * (t - spec.sine.peak_time_s)
+        along = spec.speed_mps * t
+        cos_phase, sin_phase = float(np.cos(phase)), float(np.sin(phase))
+        lat = amp * cos_phase
+        lat_rate = -amp * omega * sin_phase
+        lat_acc = -amp * omega**2 * cos_phase
+        c0 = spec.course_rad
+        cos0, sin0 = math.cos(c0), math.sin(c0)
+        x = spec.x_m + along * cos0 - lat * sin0
+        y = spec.y_m + along * sin0 + lat * cos0
+        v_along = spec.speed_mps
+        speed = float(np.hypot(v_along, lat_rate))
+        course = c0 + float(np.arctan2(lat_rate, v_along))
+        # lat_rate * lat_rate: numpy squares an array by multiplying, Python's ** calls pow,
+        # which may round differently. max(): as np.maximum, a NaN stays NaN.
+        denom = max(v_along**2 + lat_rate * lat_rate, 1e-12)
+        turn_rate = v_along * lat_acc / denom
+        speed_rate = lat_rate * lat_acc / max(speed, 1e-9)
+        return x, y, course, speed, turn_rate, speed_rate
+
+
+def _wrap_course(c: Any) -> Any:
+    """Course wrapped to (-π, π], for an array or a float (the same numpy function for
+    both, so a float gets the array's bits)."""
+    wrapped = -(np.mod(-c + math.pi, 2.0 * math.pi) - math.pi)
+    return float(wrapped) if isinstance(c, float) else wrapped
 
 
 KNOT_MPS = 1852.0 / 3600.0

@@ -158,3 +158,20 @@ def test_unknown_kind_is_refused() -> None:
     _, plant, traj = _setup("straight")
     with pytest.raises(ValueError, match="kind"):
         TargetSim(TargetSourceSpec(kind="sonar"), traj, plant)
+
+
+@pytest.mark.parametrize("name", ["paper-sine", "standard/sine-2m-12s", "paper-square"])
+def test_one_state_is_the_same_floats_as_the_arrays(name: str) -> None:
+    """`state(t)` (floats for a sinusoid, the last one kept) gives the bits `states` gives at
+    that time, before the run's start, through it and past its end, asked once or twice."""
+    sc = load_scenario(name)
+    traj = TargetTrajectory(sc.target, 600.0)
+    rng = np.random.default_rng(7)
+    times = np.concatenate([[0.0, -0.0, -30.0, 600.0, 700.0], rng.uniform(-50.0, 650.0, 2000)])
+    x, y, c, v, r, a = traj.states(times)
+    for i, t in enumerate(times.tolist()):
+        for _ in range(2):  # the second from the kept state
+            st = traj.state(t)
+            assert (st.t_s, st.x_m, st.y_m, st.course_rad, st.speed_mps, st.turn_rate_rad_s,
+                    st.speed_rate_mps2) == (t, x[i], y[i], c[i], v[i], r[i], a[i]), t
+            assert math.copysign(1.0, st.t_s) == math.copysign(1.0, t)
