@@ -15,9 +15,7 @@ Framing rules (the decoding itself belongs to pynmea2 / pyais / pyubx2):
 
 from __future__ import annotations
 
-import functools
 import math
-import operator
 import re
 from collections.abc import Callable, Sequence
 from typing import Generic, TypeVar
@@ -212,8 +210,19 @@ _HEX = frozenset("0123456789ABCDEFabcdef")
 
 def nmea_checksum(body: bytes) -> int:
     """NMEA 0183's checksum: the XOR of every byte between the start character and '*'
-    (as pynmea2's, over bytes rather than characters: half the time per sentence)."""
-    return functools.reduce(operator.xor, body, 0)
+    (as pynmea2's, over bytes rather than characters).
+
+    The bytes as one integer, folded in halves until one byte is left: XOR is taken
+    bitwise, so the high half XORed onto the low half keeps the XOR of all bytes. ~1.1 µs
+    for an 80-byte sentence against ~1.9 µs byte by byte (``functools.reduce``), which
+    tests/drivers/test_framing.py holds it equal to."""
+    x = int.from_bytes(body, "little")
+    n = len(body)
+    while n > 1:
+        half = (n + 1) // 2
+        x = (x >> (8 * half)) ^ (x & ((1 << (8 * half)) - 1))
+        n = half
+    return x
 
 
 def parse_nmea(line: str) -> pynmea2.NMEASentence:

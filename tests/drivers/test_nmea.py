@@ -444,3 +444,17 @@ def test_property_talker_sentences_render_as_pynmea2s(talker: str, kind: str,
     ours = render_talker_sentence(talker, kind, fields)
     assert ours == sentence.render(checksum=True, dollar=True, newline=True).encode("ascii")
     assert ours == render_nmea(sentence)
+
+
+@given(st.binary(max_size=300))
+def test_the_checksum_is_the_xor_of_every_byte(body: bytes) -> None:
+    """nmea_checksum folds the bytes as one integer; it must be the plain byte-wise XOR,
+    and pynmea2's own checksum over the same characters."""
+    import functools
+    import operator
+
+    from drivers.framing import nmea_checksum
+
+    assert nmea_checksum(body) == functools.reduce(operator.xor, body, 0)
+    text = body.decode("latin-1")
+    assert nmea_checksum(body) == pynmea2.NMEASentence.checksum(text)
