@@ -36,8 +36,24 @@ def _health(args: argparse.Namespace) -> int:
     return health_main(args)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser with every subcommand."""
+COMMANDS = (
+    ("run", "run the daemon (on the boat, or against `sitl serve`)"),
+    ("sim", "run the daemon and the simulator in one virtual-time loop"),
+    ("bench", "controller step timing"),
+    ("params", "list every parameter with unit, range and default"),
+    ("service", "install the daemon as a systemd service on the boat's computer"),
+    ("devices", "serial ports, their USB ids, and the configured device each one is"),
+    ("doctor", "check what stops the boat from working, one line per check"),
+)
+"""The subcommands whose modules add their own arguments (``_register``)."""
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser with every subcommand.
+
+    ``only``: import the module of that one of ``COMMANDS`` alone; the others are listed
+    (with their help) but not loaded, so `autopilot sim` does not import the systemd,
+    serial-port and doctor modules. ``main`` passes the command it was given."""
     parser = argparse.ArgumentParser(
         prog="autopilot",
         description="Distance-keeping tracking autopilot (BOMPC) for a vessel.",
@@ -57,17 +73,20 @@ def build_parser() -> argparse.ArgumentParser:
                         help="seconds the status file may be old")
     health.set_defaults(handler=_health)
 
-    for name, helptext in (
-        ("run", "run the daemon (on the boat, or against `sitl serve`)"),
-        ("sim", "run the daemon and the simulator in one virtual-time loop"),
-        ("bench", "controller step timing"),
-        ("params", "list every parameter with unit, range and default"),
-        ("service", "install the daemon as a systemd service on the boat's computer"),
-        ("devices", "serial ports, their USB ids, and the configured device each one is"),
-        ("doctor", "check what stops the boat from working, one line per check"),
-    ):
-        _register(name, sub.add_parser(name, help=helptext))
+    for name, helptext in COMMANDS:
+        command = sub.add_parser(name, help=helptext)
+        if only is None or only == name:
+            _register(name, command)
     return parser
+
+
+def _command(argv: Sequence[str]) -> str | None:
+    """The subcommand ``argv`` names (its first word that is not an option: the top-level
+    parser has no option that takes a value), or None if it names none: then every module
+    is loaded, for argparse's own message."""
+    first = next((a for a in argv if not a.startswith("-")), None)
+    known = {"config", "health", *(name for name, _ in COMMANDS)}
+    return first if first in known else None
 
 
 def _register(name: str, parser: argparse.ArgumentParser) -> None:
@@ -89,8 +108,9 @@ def main(argv: Sequence[str] | None = None, *,
     ``loaded`` is called once every subcommand's module is imported and the arguments are
     parsed, before the command runs (`autopilot.console` resumes the garbage collector).
     """
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    words = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(only=_command(words))
+    args = parser.parse_args(words)
     if loaded is not None:
         loaded()
     # Called as the process's entry point (the console script and `python -m autopilot`,

@@ -36,8 +36,6 @@ from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 from urllib.parse import parse_qs
 
-import serial_asyncio_fast
-
 from drivers.errors import BadUrlError, TransportError
 
 log = logging.getLogger(__name__)
@@ -216,6 +214,8 @@ class AsyncioByteStream(ByteStream):
 
 async def open_serial(path: str, baud: int, name: str | None = None) -> AsyncioByteStream:
     """Open a serial port exclusively (8N1, no flow control) with pyserial-asyncio-fast."""
+    import serial_asyncio_fast  # only a serial link needs pyserial (not a memory pipe)
+
     label = name or f"serial:{path}:{baud}"
     try:
         reader, writer = await serial_asyncio_fast.open_serial_connection(
