@@ -215,7 +215,7 @@ def nmea_checksum(body: bytes) -> int:
     The bytes as one integer, folded in halves until one byte is left: XOR is taken
     bitwise, so the high half XORed onto the low half keeps the XOR of all bytes. ~1.1 µs
     for an 80-byte sentence against ~1.9 µs byte by byte (``functools.reduce``), which
-    tests/drivers/test_framing.py holds it equal to."""
+    tests/drivers/test_nmea.py holds it equal to."""
     x = int.from_bytes(body, "little")
     n = len(body)
     while n > 1:
