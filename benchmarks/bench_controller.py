@@ -23,10 +23,10 @@ from autopilot.bench import bench
 
 try:  # run as a script from benchmarks/, or imported as benchmarks.bench_controller
     import hostload  # type: ignore[import-not-found]
-    from bench_sim import QUIET_YARDSTICK_MS, find_yardstick, yardstick_ms  # type: ignore
+    from bench_sim import QUIET_YARDSTICK_MS, find_yardstick, mean_reading, yardstick_ms  # type: ignore
 except ModuleNotFoundError:
     from benchmarks import hostload
-    from benchmarks.bench_sim import QUIET_YARDSTICK_MS, find_yardstick, yardstick_ms
+    from benchmarks.bench_sim import QUIET_YARDSTICK_MS, find_yardstick, mean_reading, yardstick_ms
 
 MEDIAN_TARGET_MS = 0.5
 P99_TARGET_MS = 2.0
@@ -38,16 +38,17 @@ def verdict(out: dict[str, Any], sticks: list[float | None], steal: float | None
     head = (f"{out['solver']} ({out['coupling']}), {out['steps']} steps × {out['repeats']} "
             f"repeats: step median {out['step_ms_median']:.3f} ms, p99 "
             f"{out['step_ms_p99']:.3f} ms wall")
-    ys = [y for y in sticks if y is not None]
-    if len(ys) != len(sticks) or not ys:
+    mean = mean_reading(sticks)
+    if mean is None:
         return head + "; no yardstick found, so no quiet-equivalent and no verdict"
-    scale = QUIET_YARDSTICK_MS / statistics.fmean(ys)
+    ys = [float(y) for y in sticks]  # type: ignore[arg-type]
+    scale = QUIET_YARDSTICK_MS / mean
     med, p99 = out["step_ms_median"] * scale, out["step_ms_p99"] * scale
     ok_med = "holds" if med <= MEDIAN_TARGET_MS else "does not hold"
     ok_p99 = "holds" if p99 <= P99_TARGET_MS else "does not hold"
     return (f"{head} = median {med:.3f} ms ({ok_med}: ≤ {MEDIAN_TARGET_MS:g}), p99 "
             f"{p99:.3f} ms ({ok_p99}: ≤ {P99_TARGET_MS:g}) quiet-equivalent at the mean "
-            f"yardstick {statistics.fmean(ys):.3f} ms of {len(ys)} readings "
+            f"yardstick {mean:.3f} ms of {len(ys)} readings "
             f"({min(ys):.3f}-{max(ys):.3f}); {hostload.describe(steal)}")
 
 

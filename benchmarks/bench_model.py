@@ -29,10 +29,10 @@ from mpc.vessel import load_vessel
 
 try:  # run as a script from benchmarks/, or imported as benchmarks.bench_model
     import hostload  # type: ignore[import-not-found]
-    from bench_sim import QUIET_YARDSTICK_MS, find_yardstick, yardstick_ms  # type: ignore
+    from bench_sim import QUIET_YARDSTICK_MS, find_yardstick, mean_reading, yardstick_ms  # type: ignore
 except ModuleNotFoundError:
     from benchmarks import hostload
-    from benchmarks.bench_sim import QUIET_YARDSTICK_MS, find_yardstick, yardstick_ms
+    from benchmarks.bench_sim import QUIET_YARDSTICK_MS, find_yardstick, mean_reading, yardstick_ms
 
 TARGET_EVAL_US = 10.0
 TARGET_SIM_S = 0.5
@@ -102,16 +102,16 @@ def main() -> int:
     batch_ms = bench_batch(args.vessel)
     ticks1 = hostload.cpu_ticks()
     sticks.append(yardstick_ms(ypath))
-    ys = [y for y in sticks if y is not None]
-    scale = QUIET_YARDSTICK_MS / statistics.fmean(ys) if len(ys) == len(sticks) else None
+    mean = mean_reading(sticks)
+    scale = None if mean is None else QUIET_YARDSTICK_MS / mean
 
     def quiet(value: float, unit: str) -> str:
         return "" if scale is None else f" = {value * scale:.3f} {unit} quiet-equivalent"
 
     print(f"vessel {args.vessel}")
     print("yardstick: " + ("none found (times are wall only)" if scale is None else
-                           f"{', '.join(f'{y:.3f}' for y in ys)} ms, mean "
-                           f"{statistics.fmean(ys):.3f} (quiet {QUIET_YARDSTICK_MS} ms)"))
+                           f"{', '.join(f'{y:.3f}' for y in sticks if y is not None)} ms, "
+                           f"mean {mean:.3f} (quiet {QUIET_YARDSTICK_MS} ms)"))
     print(f"(a) single-state model evaluation: {eval_us:.2f} us median{quiet(eval_us, 'us')} "
           f"(best {eval_best:.2f}; target <= {TARGET_EVAL_US:g} us)")
     print(f"(b) 600 s simulation at 10 Hz:     {sim_s:.3f} s median{quiet(sim_s, 's')} "

@@ -75,6 +75,15 @@ def yardstick_ms(path: Path | None) -> float | None:
     return float(out.split()[-1])
 
 
+def mean_reading(sticks: list[float | None]) -> float | None:
+    """The mean of a series' yardstick readings, which every benchmark's verdict scales by
+    (quiet-equivalent = time × QUIET_YARDSTICK_MS / this); None if a reading is missing
+    (no yardstick script) or there is none."""
+    if not sticks or any(y is None for y in sticks):
+        return None
+    return statistics.fmean(float(y) for y in sticks)  # type: ignore[arg-type]
+
+
 CPU_S: list[float] = []
 """CPU seconds (user + system) of each timed child, in order: on a shared box the wall
 time includes waiting for a core, the CPU time does not."""
@@ -144,7 +153,8 @@ def _line(name: str, times: list[float], sticks: list[float | None], target_s: f
     quiet = scaled(times, sticks)
     if quiet is None:
         return f"{name}: median {med:.2f} s wall (runs: {runs}); no yardstick found"
-    ys = statistics.fmean(float(y) for y in sticks)  # type: ignore[arg-type]
+    ys = mean_reading(sticks)
+    assert ys is not None  # scaled() has checked every reading
     q = med * QUIET_YARDSTICK_MS / ys
     verdict = "holds" if q <= target_s else "does not hold"
     each = ", ".join(f"{v:.2f}" for v in quiet)

@@ -13,16 +13,15 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import statistics
 import time
 from pathlib import Path
 
 try:  # run as a script from benchmarks/, or imported as benchmarks.campaign_scaling
     import hostload  # type: ignore[import-not-found]
-    from bench_sim import QUIET_YARDSTICK_MS, find_yardstick, yardstick_ms  # type: ignore
+    from bench_sim import QUIET_YARDSTICK_MS, find_yardstick, mean_reading, yardstick_ms  # type: ignore
 except ModuleNotFoundError:
     from benchmarks import hostload
-    from benchmarks.bench_sim import QUIET_YARDSTICK_MS, find_yardstick, yardstick_ms
+    from benchmarks.bench_sim import QUIET_YARDSTICK_MS, find_yardstick, mean_reading, yardstick_ms
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -51,16 +50,16 @@ def main() -> int:
         print(f"{workers} worker(s): {outcome.ran} runs, {outcome.failed} failed, "
               f"{walls[workers]:.1f} s wall", flush=True)
         sticks.append(yardstick_ms(ystick))
-    ys = [s for s in sticks if s is not None]
+    mean = mean_reading(sticks)
     ratio = walls[2] / (walls[1] / 2.0)
     result = {"runs": outcome.total, "wall_1_worker_s": round(walls[1], 1),
               "wall_2_workers_s": round(walls[2], 1), "ratio_to_ideal_half": round(ratio, 3),
               "yardstick_ms": sticks,
               "steal_share": {f"{w}_worker{'s' if w > 1 else ''}": None if v is None
                               else round(v, 4) for w, v in steal.items()},
-              "yardstick_mean_ms": round(statistics.fmean(ys), 3) if ys else None}
-    if ys:
-        scale = QUIET_YARDSTICK_MS / statistics.fmean(ys)
+              "yardstick_mean_ms": None if mean is None else round(mean, 3)}
+    if mean is not None:
+        scale = QUIET_YARDSTICK_MS / mean
         result["quiet_equivalent_1_worker_s"] = round(walls[1] * scale, 1)
         result["quiet_equivalent_2_workers_s"] = round(walls[2] * scale, 1)
     print(json.dumps(result, indent=2))

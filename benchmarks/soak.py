@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import statistics
 import sys
 import tempfile
 import time
@@ -36,10 +35,10 @@ from sitl.scenario import FaultSpec, load_scenario
 
 try:  # imported as benchmarks.soak (tests), or run as a script from benchmarks/
     from benchmarks import hostload
-    from benchmarks.bench_sim import QUIET_YARDSTICK_MS, find_yardstick, yardstick_ms
+    from benchmarks.bench_sim import QUIET_YARDSTICK_MS, find_yardstick, mean_reading, yardstick_ms
 except ModuleNotFoundError:
     import hostload  # type: ignore[import-not-found,no-redef]
-    from bench_sim import QUIET_YARDSTICK_MS, find_yardstick, yardstick_ms  # type: ignore
+    from bench_sim import QUIET_YARDSTICK_MS, find_yardstick, mean_reading, yardstick_ms  # type: ignore
 
 ROTATION = ("target_silent", "gnss_both_lost", "actuator_link_lost", "gnss_degrade",
             "rudder_stuck", "controller_fault", "gnss_jump", "actuator_corrupt")
@@ -138,9 +137,10 @@ def main() -> int:
     # The readings stand for the run's speed only where the host took little of the CPU.
     report["steal_share"] = None if steal is None else round(steal, 4)
     readings = [y0, *report["yardstick_during_ms"], y1]
-    if all(y is not None for y in readings):  # issue 14: 24 h in ≤ 10 min quiet-equivalent
+    mean = mean_reading(readings)
+    if mean is not None:  # issue 14: 24 h in ≤ 10 min quiet-equivalent
         ys = [float(y) for y in readings]  # type: ignore[arg-type]
-        report["yardstick_ms"] = round(statistics.fmean(ys), 3)
+        report["yardstick_ms"] = round(mean, 3)
         report["yardstick_range_ms"] = [round(min(ys), 3), round(max(ys), 3)]
         report["yardstick_readings"] = len(ys)
         report["wall_s_quiet_equivalent"] = round(
