@@ -25,6 +25,33 @@ def setting_names(name: str) -> frozenset[str]:
     raise ValueError(f"unknown controller {name!r} (known: {', '.join(CONTROLLER_NAMES)})")
 
 
+def setting_kinds(name: str) -> dict[str, str]:
+    """Each setting of :func:`setting_names` with the kind of value it takes: "bool",
+    "int", "float" or "str" (a field declared ``float | None`` takes a float)."""
+    if name == "pid":
+        from mpc.pid import PidGains
+
+        fields, extra = dataclasses.fields(PidGains), {"dt_s": "float"}
+    elif name == "bompc":
+        from mpc.bompc import BompcParams  # lazy: the MPC pulls in the QP solvers
+
+        fields, extra = dataclasses.fields(BompcParams), {}
+    else:
+        raise ValueError(f"unknown controller {name!r} (known: {', '.join(CONTROLLER_NAMES)})")
+    kinds = {f.name: _kind(f.type) for f in fields}
+    return {**kinds, **extra}
+
+
+def _kind(declared: Any) -> str:
+    """The kind of a field's declared type, as annotations name it (``from __future__
+    import annotations`` makes them strings)."""
+    text = declared if isinstance(declared, str) else getattr(declared, "__name__", str(declared))
+    first = text.split("|")[0].strip()
+    if first not in ("bool", "int", "float", "str"):
+        raise TypeError(f"setting of declared type {text!r} has no scenario-file kind")
+    return first
+
+
 def coerce_fields(cls: type, overrides: dict[str, Any]) -> dict[str, Any]:
     """The overrides that name fields of the dataclass ``cls``, integral floats as ints."""
     types = {f.name: f.type for f in dataclasses.fields(cls)}

@@ -18,7 +18,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from mpc.controllers import CONTROLLER_NAMES, setting_names
+from mpc.controllers import CONTROLLER_NAMES, setting_kinds
 from mpc.guidance import GuidanceParams, Zone
 from mpc.types import TRACKERS
 
@@ -616,23 +616,38 @@ def _controllers(t: _Table) -> tuple[tuple[str, tuple[tuple[str, Any], ...]], ..
         if name not in CONTROLLER_NAMES:
             raise t.fail(name, f"unknown controller (known: {', '.join(CONTROLLER_NAMES)})")
         sub = t.table(name)
-        known = setting_names(name)
+        kinds = setting_kinds(name)
         items = []
         for key, value in sub.data.items():
-            if key not in known:
+            if key not in kinds:
                 raise sub.fail(key, f"controller {name!r} has no such setting"
-                                    f"{_did_you_mean(key, known)}")
-            if isinstance(value, bool):
-                items.append((key, value))
-            elif isinstance(value, int | float):
-                items.append((key, sub.finite(key, value)))
-            else:
-                raise sub.fail(key, f"expected a number or a boolean, got {value!r}")
+                                    f"{_did_you_mean(key, kinds)}")
+            items.append((key, _setting(sub, key, value, kinds[key])))
             sub.used.add(key)
         sub.done()
         out.append((name, tuple(items)))
     t.done()
     return tuple(out)
+
+
+def _setting(t: _Table, key: str, value: Any, kind: str) -> Any:
+    """A controller setting checked against the kind its field takes: true/false for a
+    flag, a finite number for a float, an integral one for an int. A string setting (the
+    QP solver's name, ...) is not set from a scenario: the daemon's parameters, which
+    `autopilot sim` maps the table to, are numbers."""
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise t.fail(key, f"expected true or false, got {value!r}")
+        return value
+    if kind == "str" or isinstance(value, bool) or not isinstance(value, int | float):
+        want = "an integer" if kind == "int" else "a number"
+        if kind == "str":
+            raise t.fail(key, "a text setting; not set from a scenario file")
+        raise t.fail(key, f"expected {want}, got {value!r}")
+    number = t.finite(key, value)
+    if kind == "int" and not float(number).is_integer():
+        raise t.fail(key, f"expected an integer, got {value!r}")
+    return number
 
 
 def _plots(t: _Table, duration_s: float) -> tuple[float, ...]:

@@ -82,3 +82,33 @@ def test_an_unknown_controller_or_setting_is_refused_on_reading(
     path = _scenario(tmp_path, table)
     with pytest.raises(ScenarioError, match=named):
         load_scenario(str(path))
+
+
+@pytest.mark.parametrize(("table", "named"), [
+    ("[controller.bompc]\ncurrent_gain = true\n",
+     r"\[controller.bompc\] current_gain: expected a number, got True"),
+    ("[controller.bompc]\nwater_speed_floor = 1\n",
+     r"\[controller.bompc\] water_speed_floor: expected true or false, got 1"),
+    ("[controller.bompc]\nn_p = 4.5\n", r"\[controller.bompc\] n_p: expected an integer, got 4.5"),
+    ("[controller.bompc]\nn_p = false\n", r"\[controller.bompc\] n_p: expected an integer"),
+    ("[controller.bompc]\nsolver = \"osqp\"\n",
+     r"\[controller.bompc\] solver: a text setting; not set from a scenario file"),
+    ("[controller.pid]\nheading_damping = \"0.6\"\n",
+     r"\[controller.pid\] heading_damping: expected a number, got '0.6'"),
+])
+def test_a_setting_of_the_wrong_kind_is_refused_on_reading(
+        tmp_path: Path, table: str, named: str) -> None:
+    """A flag takes true/false, a weight a number, a horizon an integer: a value of another
+    kind (TOML's true is not 1.0 here) is a one-line error naming the setting, not a run on
+    a value nobody meant."""
+    path = _scenario(tmp_path, table)
+    with pytest.raises(ScenarioError, match=named) as info:
+        load_scenario(str(path))
+    assert "\n" not in str(info.value)
+
+
+def test_settings_of_the_right_kind_load(tmp_path: Path) -> None:
+    path = _scenario(tmp_path, "[controller.bompc]\nn_p = 6.0\nwater_speed_floor = true\n"
+                               "current_gain = 0\n")
+    overrides = dict(load_scenario(str(path)).overrides_for("bompc"))
+    assert overrides == {"n_p": 6.0, "water_speed_floor": True, "current_gain": 0.0}
