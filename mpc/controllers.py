@@ -14,15 +14,7 @@ CONTROLLER_NAMES = ("bompc", "pid")
 def setting_names(name: str) -> frozenset[str]:
     """What a scenario's ``[controller.<name>]`` table may set: the fields of the
     controller's params (BOMPC) or gains (the PID, and its ``dt_s``)."""
-    if name == "pid":
-        from mpc.pid import PidGains
-
-        return frozenset(f.name for f in dataclasses.fields(PidGains)) | {"dt_s"}
-    if name == "bompc":
-        from mpc.bompc import BompcParams  # lazy: the MPC pulls in the QP solvers
-
-        return frozenset(f.name for f in dataclasses.fields(BompcParams))
-    raise ValueError(f"unknown controller {name!r} (known: {', '.join(CONTROLLER_NAMES)})")
+    return frozenset(setting_kinds(name))
 
 
 def setting_kinds(name: str) -> dict[str, str]:

@@ -618,34 +618,31 @@ def _controllers(t: _Table) -> tuple[tuple[str, tuple[tuple[str, Any], ...]], ..
         sub = t.table(name)
         kinds = setting_kinds(name)
         items = []
-        for key, value in sub.data.items():
+        for key in sub.data:
             if key not in kinds:
                 raise sub.fail(key, f"controller {name!r} has no such setting"
                                     f"{_did_you_mean(key, kinds)}")
-            items.append((key, _setting(sub, key, value, kinds[key])))
-            sub.used.add(key)
+            items.append((key, _setting(sub, key, kinds[key])))  # marks it read
         sub.done()
         out.append((name, tuple(items)))
     t.done()
     return tuple(out)
 
 
-def _setting(t: _Table, key: str, value: Any, kind: str) -> Any:
-    """A controller setting checked against the kind its field takes: true/false for a
-    flag, a finite number for a float, an integral one for an int. A string setting (the
-    QP solver's name, ...) is not set from a scenario: the daemon's parameters, which
-    `autopilot sim` maps the table to, are numbers."""
+def _setting(t: _Table, key: str, kind: str) -> Any:
+    """A controller setting read by the table's own readers for the kind its field takes:
+    true/false for a flag, a finite number for a float, an integral one for an int. A text
+    setting (the QP solver's name, ...) is not set from a scenario: the daemon's
+    parameters, which `autopilot sim` maps the table to, are numbers."""
     if kind == "bool":
-        if not isinstance(value, bool):
-            raise t.fail(key, f"expected true or false, got {value!r}")
-        return value
-    if kind == "str" or isinstance(value, bool) or not isinstance(value, int | float):
-        want = "an integer" if kind == "int" else "a number"
-        if kind == "str":
-            raise t.fail(key, "a text setting; not set from a scenario file")
-        raise t.fail(key, f"expected {want}, got {value!r}")
-    number = t.finite(key, value)
-    if kind == "int" and not float(number).is_integer():
+        return t.boolean(key)
+    if kind == "str":
+        raise t.fail(key, "a text setting; not set from a scenario file")
+    value = t.data[key]
+    if kind == "int" and (isinstance(value, bool) or not isinstance(value, int | float)):
+        raise t.fail(key, f"expected an integer, got {value!r}")
+    number = t.number(key)
+    if kind == "int" and not number.is_integer():
         raise t.fail(key, f"expected an integer, got {value!r}")
     return number
 
