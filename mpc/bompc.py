@@ -174,6 +174,13 @@ class BompcParams:
     along the ship, the model's and the surge disturbance's steady shift b·τ_u(n) read as
     one. Off: at the speed over the ground, which in a following current asks for thrust
     where the propeller should idle."""
+    idle: bool = False
+    """Idle the propeller where AHEAD's QP rests on the zero-thrust floor (D38): below that
+    floor the model gives no thrust, so n = 0 is the same plan to the model and never more
+    thrust to the ship (in a following current the floor from the ground speed still
+    pushes through the water). While idle the QP is solved from the floor each step, and
+    the propeller climbs again as soon as it asks for more than the floor. Off: AHEAD holds n
+    at the floor."""
     course_from_forecast: bool = False
     """The target's course at horizon step j from the tracker's forecast (D35): that of the
     chord from now to the forecast position at j, where the track carries a forecast at T_c;
@@ -249,6 +256,8 @@ class _Memory:
     """The standing rudder (the applied one, low-passed): Eq. 17's r2 acts on δ − d_trim."""
     astern: bool = False
     """The propulsion regime: True once switched to ASTERN (D20)."""
+    idle: bool = False
+    """In AHEAD, the propeller idling at n = 0 below the zero-thrust floor (D38)."""
     steps: int = 0
     switched_at: int = -1_000_000
     e_pu: float = 0.0
@@ -275,6 +284,9 @@ class StepContext:
     """With a range-tracking tail (D34): the target's predicted north, east (m) and d_b (m)
     at the end of each tail step."""
 
+
+IDLE_MARGIN = 0.01
+"""AHEAD's QP "rests on the floor" within this fraction of n_max (D38)."""
 
 __all__ = ["Bompc", "BompcParams", "Limits", "StepContext", "solve_box_qp"]
 
@@ -702,7 +714,10 @@ class Bompc:
                 mem.switched_at = mem.steps
                 first = np.full(nc, switch_plan[0])
                 best = (first, best[1], self._qp_rollout(own, first, best[1]), best[3])
+        if mem.astern:
+            mem.idle = False
         info["astern"] = 1.0 if mem.astern else 0.0
+        info["idle"] = 1.0 if mem.idle else 0.0
         n_best, d_best, roll_best, cost = best
         info["cost"] = cost
         if p.tail_steps > 0:
@@ -730,6 +745,8 @@ class Bompc:
                 # Astern thrust grows as n², so near n = 0 the rollout barely feels n (the
                 # trap of D11 mirrored): linearise from the astern edge of the box instead.
                 n = np.full(nc, lo)
+        elif p.idle and mem.idle:
+            return self._idle_step(ctx, d)
         elif hi < lim.n_floor:  # crossing the dead zone upwards: keep climbing
             plan = ramp_plan(mem.n_cmd, lim, False, self._trim(ctx), p.n_p)
             return self._ramp_step(ctx, plan, d), plan
@@ -739,7 +756,50 @@ class Bompc:
             lb_n[1:] = np.maximum(lb_n[1:], min(lim.n_floor, lim.n_max))
             box = replace(box, lb_n=lb_n)
         best = self._sqp(ctx, n, d, roll, box)
+        if (p.idle and not mem.astern and lim.n_floor > 0.0
+                and box.lb_n[0] >= lim.n_floor and mem.n_cmd >= lim.n_floor
+                and float(best[0][0]) <= lim.n_floor + IDLE_MARGIN * lim.n_max):
+            mem.idle = True  # the QP rests on the floor: idle below it instead (D38)
+            return self._idle_command(ctx, best)
         return best, self._plan_of_moves(best[0])
+
+    def _idle_step(self, ctx: StepContext, d: NDArray[np.float64]
+                   ) -> tuple[tuple[NDArray[np.float64], NDArray[np.float64], _Rollout, float],
+                              NDArray[np.float64]]:
+        """A step while idle (D38): the AHEAD QP solved from the floor, as if n stood there
+        (to the model the same thrust, none), then either idle on or climb."""
+        mem, lim = ctx.mem, ctx.lim
+        nc = self._moves()
+        floor = lim.n_floor
+        n_cmd = mem.n_cmd
+        # The moves are priced from the floor, not from the idling n: the cost's Δn reads
+        # the memory's last command, set to the floor for this solve only.
+        mem.n_cmd = max(n_cmd, floor)
+        try:
+            start = np.full(nc, mem.n_cmd)
+            box = bounds(mem.n_cmd, float(d[0]), lim, nc, self._move_gaps())
+            if self.params.tail_steps > 0:  # as in AHEAD: the later moves give thrust
+                box = replace(box, lb_n=np.maximum(box.lb_n, min(floor, lim.n_max)))
+            best = self._sqp(ctx, start, d, self._qp_rollout(ctx.own, start, d), box)
+        finally:
+            mem.n_cmd = n_cmd
+        if float(best[0][0]) <= floor + IDLE_MARGIN * lim.n_max:
+            return self._idle_command(ctx, best)
+        mem.idle = False  # the plan wants thrust: climb at full rate (the dead zone's ramp)
+        first = np.full(nc, min(float(best[0][0]), lim.n_rate_box(n_cmd)[1]))
+        roll = self._qp_rollout(ctx.own, first, best[1])
+        return (first, best[1], roll, best[3]), self._plan_of_moves(best[0])
+
+    def _idle_command(self, ctx: StepContext,
+                      best: tuple[NDArray[np.float64], NDArray[np.float64], _Rollout, float]
+                      ) -> tuple[tuple[NDArray[np.float64], NDArray[np.float64], _Rollout,
+                                       float], NDArray[np.float64]]:
+        """n down towards 0 at full rate, the QP's rudder kept (D38)."""
+        nc = self._moves()
+        n_idle = max(0.0, ctx.lim.n_rate_box(ctx.mem.n_cmd)[0])
+        first = np.full(nc, n_idle)
+        roll = self._qp_rollout(ctx.own, first, best[1])
+        return (first, best[1], roll, best[3]), self._plan_of_moves(first)
 
     def _plan_of_moves(self, moves: NDArray[np.float64]) -> NDArray[np.float64]:
         """The QP's n moves as a propeller plan per T_c over the regime look-ahead (D20);
