@@ -714,8 +714,8 @@ class Bompc:
                 mem.switched_at = mem.steps
                 first = np.full(nc, switch_plan[0])
                 best = (first, best[1], self._qp_rollout(own, first, best[1]), best[3])
-        if mem.astern:
-            mem.idle = False
+        if mem.astern or lim.n_floor <= 0.0:
+            mem.idle = False  # astern, or a ship with no way on: nothing to idle below
         info["astern"] = 1.0 if mem.astern else 0.0
         info["idle"] = 1.0 if mem.idle else 0.0
         n_best, d_best, roll_best, cost = best
@@ -745,7 +745,7 @@ class Bompc:
                 # Astern thrust grows as n², so near n = 0 the rollout barely feels n (the
                 # trap of D11 mirrored): linearise from the astern edge of the box instead.
                 n = np.full(nc, lo)
-        elif p.idle and mem.idle:
+        elif p.idle and mem.idle and lim.n_floor > 0.0:
             return self._idle_step(ctx, d)
         elif hi < lim.n_floor:  # crossing the dead zone upwards: keep climbing
             plan = ramp_plan(mem.n_cmd, lim, False, self._trim(ctx), p.n_p)
