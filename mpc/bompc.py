@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -285,6 +285,9 @@ class StepContext:
     at the end of each tail step."""
 
 
+SUBSTEP_LADDER = (1, 2, 3, 4, 6, 8, 12, 16)
+"""RK4 substeps per T_c tried: the fewest stable at service speed (``_choose_substeps``),
+and finer ones for a step whose rollout diverges (``_optimise_stable``)."""
 IDLE_MARGIN = 0.01
 """AHEAD's QP "rests on the floor" within this fraction of n_max (D38)."""
 
@@ -306,7 +309,7 @@ class Bompc:
         # (Eq. 8, 15) absorbs them, as in the paper.
         self._env0 = env or Environment()
         self.env = self._env0
-        self._substeps = self._choose_substeps()
+        self._substeps = self._base_substeps = self._choose_substeps()
         self._steady = SteadySurge.of(vessel)
         self._braking = Braking.of(vessel).decel
         self._mem: _Memory | None = None
@@ -321,7 +324,7 @@ class Bompc:
     # ---- configuration -------------------------------------------------------------
     def _choose_substeps(self) -> int:
         """Fewest RK4 substeps per T_c that are stable for this vessel."""
-        for m in (1, 2, 3, 4, 6, 8, 12, 16):
+        for m in SUBSTEP_LADDER:
             try:
                 check_step(self.vessel, self.params.t_c_s / m)
             except IntegrationStepError:
@@ -336,7 +339,7 @@ class Bompc:
         new_period = params.t_c_s != self.params.t_c_s
         self.params = params
         if new_period:
-            self._substeps = self._choose_substeps()
+            self._substeps = self._base_substeps = self._choose_substeps()
 
     @property
     def failures(self) -> int:
@@ -375,7 +378,7 @@ class Bompc:
         try:
             if not all(math.isfinite(v) for v in inputs):
                 raise ArithmeticError("non-finite own-ship or target input")
-            n_new, d_new, roll, info = self._optimise(own, tgt, mem, lim)
+            n_new, d_new, roll, info = self._optimise_stable(own, tgt, mem, lim)
         except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
             n_new, d_new, info = math.nan, math.nan, {"error": 1.0}
             self.last_error = f"{type(exc).__name__}: {exc}"
@@ -408,6 +411,7 @@ class Bompc:
             mem.pred_u1 = mem.pred_psi1 = mem.pred_v1 = mem.pred_r1 = math.nan
         mem.n_cmd, mem.d_cmd = n_new, d_new
         mem.d_trim += p.rudder_trim_gain * (d_new - mem.d_trim)  # D25
+        self._substeps = self._base_substeps  # a finer step was for this step's state only
         rng = math.hypot(target.x_m - own.x_m, target.y_m - own.y_m)
         return Setpoint(
             n_rps=n_new, delta_rad=d_new, status=status, range_m=rng,
@@ -663,6 +667,32 @@ class Bompc:
         return e_u, e_psi
 
     # ---- QP construction and solve -------------------------------------------------------
+    def _optimise_stable(self, own: OwnShip, tgt: TargetPrediction, mem: _Memory,
+                         lim: Limits) -> tuple[float, float, _Rollout, dict[str, float]]:
+        """``_optimise`` with RK4 substeps refined where the rollout diverges.
+
+        The substeps are chosen stable at service speed; in a hard turn at low speed with
+        the propeller race on full rudder the hull's fastest mode is some twenty times
+        faster (the 2 m model: −10.9 against −0.36 s⁻¹, a stable step of 0.26 s against
+        1.54 s), and one RK4 step per T_c diverges. Such a step is solved again, from the
+        same memory, at the next finer count of the ladder; the count stays refined for
+        the rest of the step (its one-step prediction) and is restored after it.
+        """
+        snapshot = replace(mem)
+        while True:
+            try:
+                out = self._optimise(own, tgt, mem, lim)
+            except ArithmeticError as exc:
+                finer = [m for m in SUBSTEP_LADDER if m > self._substeps]
+                if not finer or "rollout" not in str(exc):
+                    raise
+                self._substeps = finer[0]
+                for f in fields(mem):  # the failed try may have moved the memory on
+                    setattr(mem, f.name, getattr(snapshot, f.name))
+                continue
+            out[3]["substeps"] = float(self._substeps)
+            return out
+
     def _optimise(self, own: OwnShip, tgt: TargetPrediction, mem: _Memory, lim: Limits
                   ) -> tuple[float, float, _Rollout, dict[str, float]]:
         """SQP inside the propulsion regime, and the regime itself chosen by look-ahead.

@@ -23,7 +23,7 @@ from drivers.gnss import GnssDecoder
 from drivers.messages import FixQuality, GnssAccuracy, GnssMessage, GnssPosition, GnssVelocity
 from drivers.nmea import encode_rmc
 from drivers.ubx import encode_nav_pvt
-from tests.helpers.faults import _events, _failsafes, _run
+from tests.helpers.faults import _events, _failsafes, _modes, _run
 from tests.helpers.nav import ORIGIN, RATE_HZ, Truth, _cfg, _feed, _stream
 
 
@@ -172,3 +172,16 @@ def test_daemon_flags_a_false_fix_while_it_lasts_and_treats_it_as_that_antenna_l
     assert len(conflict) == 2 and not conflict[1][1] and 50.0 <= conflict[1][0] <= 55.0
     others = {n for t, n, r in false_fix if r and 30.0 <= t < 50.0} - {"GNSS Conflict"}
     assert others == {n for t, n, r in lost if r and 30.0 <= t < 50.0}, (false_fix, lost)
+
+
+def test_a_lost_bow_antenna_in_a_hard_turn_keeps_the_boat_following() -> None:
+    """`autopilot sim` paper-sine, bow antenna lost for 20 s: on the other antenna's course
+    over ground own ship turns hard at low speed, where one RK4 step per T_c of the 2 m
+    model diverges; BOMPC solves those steps at finer substeps, so no step is held, the
+    Controller failsafe never fires and the boat stays in FOLLOW (it used to go to HOLD)."""
+    with tempfile.TemporaryDirectory() as d:
+        events = _events(_run("gnss_antenna_lost", {"antenna": "bow"}, Path(d) / "a"))
+    raised = {n for t, n, r in _failsafes(events) if r}
+    assert raised == {"GNSS Degraded"}, _failsafes(events)
+    assert not [e for e in events if e.get("event") == "controller_held"]
+    assert [m for t, m in _modes(events)][-1] == "Mode FOLLOW"
