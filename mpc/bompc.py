@@ -283,6 +283,9 @@ class StepContext:
     range_ref: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None = None
     """With a range-tracking tail (D34): the target's predicted north, east (m) and d_b (m)
     at the end of each tail step."""
+    n_prev: float = math.nan
+    """The propeller command the QP's moves are priced from: the last one (the memory's),
+    or the zero-thrust floor while idling below it (D38)."""
 
 
 SUBSTEP_LADDER = (1, 2, 3, 4, 6, 8, 12, 16)
@@ -714,7 +717,7 @@ class Bompc:
             "e_pu": mem.e_pu, "e_ppsi": mem.e_ppsi, "qp_ms": 0.0, "sqp_iters": 0.0,
             "astern": 0.0,
         }
-        ctx = StepContext(own, psi_h, u_h, mem, lim, info)
+        ctx = StepContext(own, psi_h, u_h, mem, lim, info, n_prev=mem.n_cmd)
         if p.tail_steps > 0 and p.tail_objective == "range":
             ctx.range_ref = (tgt.x_m[p.n_p + 1:], tgt.y_m[p.n_p + 1:], d_b[p.n_p:])
         e_u, _ = self._errors(ctx, roll, n)
@@ -798,24 +801,20 @@ class Bompc:
                               NDArray[np.float64]]:
         """A step while idle (D38): the AHEAD QP solved from the floor, as if n stood there
         (to the model the same thrust, none), then either idle on or climb."""
-        mem, lim = ctx.mem, ctx.lim
+        lim = ctx.lim
         nc = self._moves()
         floor = lim.n_floor
-        n_cmd = mem.n_cmd
-        # The moves are priced from the floor, not from the idling n: the cost's Δn reads
-        # the memory's last command, set to the floor for this solve only.
-        mem.n_cmd = max(n_cmd, floor)
-        try:
-            start = np.full(nc, mem.n_cmd)
-            box = bounds(mem.n_cmd, float(d[0]), lim, nc, self._move_gaps())
-            if self.params.tail_steps > 0:  # as in AHEAD: the later moves give thrust
-                box = replace(box, lb_n=np.maximum(box.lb_n, min(floor, lim.n_max)))
-            best = self._sqp(ctx, start, d, self._qp_rollout(ctx.own, start, d), box)
-        finally:
-            mem.n_cmd = n_cmd
+        n_cmd = ctx.mem.n_cmd
+        # The moves are priced from the floor, not from the idling n.
+        at_floor = replace(ctx, n_prev=max(n_cmd, floor))
+        start = np.full(nc, at_floor.n_prev)
+        box = bounds(at_floor.n_prev, float(d[0]), lim, nc, self._move_gaps())
+        if self.params.tail_steps > 0:  # as in AHEAD: the later moves give thrust
+            box = replace(box, lb_n=np.maximum(box.lb_n, min(floor, lim.n_max)))
+        best = self._sqp(at_floor, start, d, self._qp_rollout(ctx.own, start, d), box)
         if float(best[0][0]) <= floor + IDLE_MARGIN * lim.n_max:
             return self._idle_command(ctx, best)
-        mem.idle = False  # the plan wants thrust: climb at full rate (the dead zone's ramp)
+        ctx.mem.idle = False  # the plan wants thrust: climb at full rate (the dead zone's ramp)
         first = np.full(nc, min(float(best[0][0]), lim.n_rate_box(n_cmd)[1]))
         roll = self._qp_rollout(ctx.own, first, best[1])
         return (first, best[1], roll, best[3]), self._plan_of_moves(best[0])
@@ -906,10 +905,10 @@ class Bompc:
         call) and one trial rollout of the command actually to be applied.
         """
         p = self.params
-        own, mem = ctx.own, ctx.mem
+        own = ctx.own
         n = np.clip(n, box.lb_n, box.ub_n)
         # (With a tail the rollout is taken again: its moves may differ from the one given.)
-        if p.tail_steps > 0 or not np.array_equal(n, np.full(n.size, mem.n_cmd)):
+        if p.tail_steps > 0 or not np.array_equal(n, np.full(n.size, ctx.n_prev)):
             roll = self._qp_rollout(own, n, d)
         e_u, e_psi = self._errors(ctx, roll, n)
         cost = self._cost(ctx, e_u, e_psi, n, d)
@@ -933,7 +932,7 @@ class Bompc:
               n_moves: NDArray[np.float64], d_moves: NDArray[np.float64]) -> float:
         """The true cost of a rollout (mpc.bompc_cost.true_cost)."""
         mem = ctx.mem
-        return true_cost(self.params, ctx.lim, e_u, e_psi, n_moves, d_moves, mem.n_cmd,
+        return true_cost(self.params, ctx.lim, e_u, e_psi, n_moves, d_moves, ctx.n_prev,
                          mem.d_cmd, mem.d_trim, self._r1_move(mem))
 
     def _r1_move(self, mem: _Memory) -> float:
@@ -1049,7 +1048,7 @@ class Bompc:
             big_p = 2.0 * (s.T @ (w_e[:, None] * s) + np.diag(w_z))
             big_c = 2.0 * s.T @ (w_e * (e - s @ z))
             big_c[nc:] -= 2.0 * (p.r2 / lim.d_max**2) * mem.d_trim
-            mp_n, mc_n = move_terms(nc, float(mem.n_cmd), self._r1_move(mem), lim.n_max)
+            mp_n, mc_n = move_terms(nc, ctx.n_prev, self._r1_move(mem), lim.n_max)
             mp_d, mc_d = move_terms(nc, float(mem.d_cmd), p.r2_move, lim.d_max)
             big_p[:nc, :nc] += mp_n
             big_p[nc:, nc:] += mp_d
@@ -1062,18 +1061,18 @@ class Bompc:
                 h = np.concatenate([b.rate_h_n, b.rate_h_d])
             z_new = solve_travel(
                 big_p, big_c, np.concatenate([b.lb_n, b.lb_d]), np.concatenate([b.ub_n, b.ub_d]),
-                g, h, [(float(mem.n_cmd), rate_n, p.r1_travel / lim.n_max),
+                g, h, [(ctx.n_prev, rate_n, p.r1_travel / lim.n_max),
                        (float(mem.d_cmd), rate_d, p.r2_travel / lim.d_max)], solve)
             n_new, d_new = z_new[:nc], z_new[nc:]
         else:
             # Eq. 10-11: speed QP over n with δ held (the surge sensitivity to n only).
             s_n = s_un / us
-            mp, mc = move_terms(nc, float(mem.n_cmd), self._r1_move(mem), lim.n_max)
+            mp, mc = move_terms(nc, ctx.n_prev, self._r1_move(mem), lim.n_max)
             big_p = 2.0 * (p.q1 * s_n.T @ s_n + (p.r1 / lim.n_max**2) * np.eye(nc)) + mp
             big_c = 2.0 * p.q1 * s_n.T @ (e_u - s_n @ n) + mc
             n_new = solve_travel(
                 big_p, big_c, b.lb_n, b.ub_n, b.rate_g, b.rate_h_n,
-                [(float(mem.n_cmd), rate_n, p.r1_travel / lim.n_max)], solve)
+                [(ctx.n_prev, rate_n, p.r1_travel / lim.n_max)], solve)
             # Eq. 17-18: heading QP over δ with n held (the heading sensitivity to δ only).
             mp, mc = move_terms(nc, float(mem.d_cmd), p.r2_move, lim.d_max)
             big_p = 2.0 * (p.q2 * s_pd.T @ s_pd + (p.r2 / lim.d_max**2) * np.eye(nc)) + mp
